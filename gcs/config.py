@@ -118,7 +118,9 @@ class Geofence(_Strict):
         return v
 
     def fence(self) -> Fence:
-        return Fence(tuple(map(tuple, self.inclusion)), tuple(tuple(map(tuple, z)) for z in self.exclusions), self.margin_m)
+        return Fence(
+            tuple(map(tuple, self.inclusion)), tuple(tuple(map(tuple, z)) for z in self.exclusions), self.margin_m
+        )
 
 
 class Battery(_Strict):
@@ -129,9 +131,11 @@ class Battery(_Strict):
     low_pct: Percent = 20.0  # a report below this sends the vehicle home
 
     @model_validator(mode="after")
-    def _ordered(self) -> "Battery":
+    def _ordered(self) -> Battery:
         if not self.low_pct <= self.reserve_pct <= self.min_start_pct:
-            raise ValueError(f"need low_pct <= reserve_pct <= min_start_pct, got {self.low_pct}, {self.reserve_pct}, {self.min_start_pct}")
+            raise ValueError(
+                f"need low_pct <= reserve_pct <= min_start_pct, got {self.low_pct}, {self.reserve_pct}, {self.min_start_pct}"
+            )
         return self
 
 
@@ -178,7 +182,7 @@ class Feed(_Strict):
     seed: int = 0
 
     @model_validator(mode="after")
-    def _path_needed(self) -> "Feed":
+    def _path_needed(self) -> Feed:
         if self.kind in ("csv", "geolife") and not self.path:
             raise ValueError(f"feed kind {self.kind!r} needs a path")
         return self
@@ -213,20 +217,26 @@ class Fleet(_Strict):
     exit_action: Literal["hold", "rtl", "land"] = "rtl"
 
     @model_validator(mode="after")
-    def _consistent(self) -> "Fleet":
+    def _consistent(self) -> Fleet:
         seen_ids: dict[str, int] = {}
         seen_sys: dict[int, str] = {}
         for i, v in enumerate(self.vehicles):
             if v.id in seen_ids:
                 raise ValueError(f"vehicles[{i}].id: duplicate id {v.id!r} (also vehicles[{seen_ids[v.id]}])")
             if v.system_id in seen_sys:
-                raise ValueError(f"vehicles[{i}].system_id: duplicate system id {v.system_id} (also used by {seen_sys[v.system_id]})")
+                raise ValueError(
+                    f"vehicles[{i}].system_id: duplicate system id {v.system_id} (also used by {seen_sys[v.system_id]})"
+                )
             if v.airframe not in self.airframes:
-                raise ValueError(f"vehicles[{i}].airframe: unknown airframe {v.airframe!r}; defined: {', '.join(sorted(self.airframes))}")
+                raise ValueError(
+                    f"vehicles[{i}].airframe: unknown airframe {v.airframe!r}; defined: {', '.join(sorted(self.airframes))}"
+                )
             seen_ids[v.id] = i
             seen_sys[v.system_id] = v.id
         if self.sample_interval_s > self.sample_window_s:
-            raise ValueError(f"sample_interval_s ({self.sample_interval_s}) is longer than sample_window_s ({self.sample_window_s})")
+            raise ValueError(
+                f"sample_interval_s ({self.sample_interval_s}) is longer than sample_window_s ({self.sample_window_s})"
+            )
         if self.altitude_m > self.geofence.max_alt_m:
             raise ValueError(f"altitude_m {self.altitude_m} is above geofence.max_alt_m {self.geofence.max_alt_m}")
         fence = self.geofence.fence()

@@ -26,12 +26,22 @@ from .config import Airframe
 
 def blade_profile_power_w(a: Airframe) -> float:
     """P0 = delta/8 * rho * s * A * Omega^3 * R^3."""
-    return a.profile_drag_coefficient / 8.0 * a.air_density_kg_m3 * a.rotor_solidity * a.rotor_disc_area_m2 * a.blade_angular_velocity_rad_s**3 * a.rotor_radius_m**3
+    return (
+        a.profile_drag_coefficient
+        / 8.0
+        * a.air_density_kg_m3
+        * a.rotor_solidity
+        * a.rotor_disc_area_m2
+        * a.blade_angular_velocity_rad_s**3
+        * a.rotor_radius_m**3
+    )
 
 
 def induced_power_w(a: Airframe) -> float:
     """Pi = (1 + k) * W^1.5 / sqrt(2 * rho * A)."""
-    return (1.0 + a.induced_power_correction) * a.weight_n**1.5 / np.sqrt(2.0 * a.air_density_kg_m3 * a.rotor_disc_area_m2)
+    return (
+        (1.0 + a.induced_power_correction) * a.weight_n**1.5 / np.sqrt(2.0 * a.air_density_kg_m3 * a.rotor_disc_area_m2)
+    )
 
 
 def propulsion_power_w(speed_m_s: ArrayLike, a: Airframe) -> NDArray[np.float64]:

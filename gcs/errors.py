@@ -24,7 +24,7 @@ class InfeasibleError(InputError):
     """A planning problem with no allowed solution (e.g. every pair excluded)."""
 
 
-def read_text(path: "str | os.PathLike[str]", what: str = "file", encoding: str = "utf-8") -> str:
+def read_text(path: str | os.PathLike[str], what: str = "file", encoding: str = "utf-8") -> str:
     """A text file's contents, or an :class:`InputError` naming the file ("no such fleet file", "cannot read: ...")."""
     from pathlib import Path
 

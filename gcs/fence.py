@@ -8,8 +8,8 @@ boundary so that GPS noise and overshoot on arrival do not breach the fence.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 import shapely
@@ -80,7 +80,9 @@ class Fence:
         ok = shapely.covers(self._allowed, shapely.points(xy))
         return np.asarray(ok, dtype=bool).reshape(np.shape(lat_deg))
 
-    def path_allowed(self, lat1_deg: ArrayLike, lon1_deg: ArrayLike, lat2_deg: ArrayLike, lon2_deg: ArrayLike) -> NDArray[np.bool_]:
+    def path_allowed(
+        self, lat1_deg: ArrayLike, lon1_deg: ArrayLike, lat2_deg: ArrayLike, lon2_deg: ArrayLike
+    ) -> NDArray[np.bool_]:
         """True where the straight segment from point 1 to point 2 stays inside the allowed area.
 
         A vehicle sent to a goto target flies (nearly) straight, so a target is
@@ -98,12 +100,19 @@ class Fence:
         shapely.prepare(region)
         if region.convex_hull.area - region.area <= 1e-9 * max(region.area, 1.0):
             # Convex allowed area: a segment is inside exactly when both ends are.
-            in1 = np.asarray(shapely.covers(region, shapely.points(np.reshape(x1, -1), np.reshape(y1, -1))), dtype=bool).reshape(la1.shape)
-            in2 = np.asarray(shapely.covers(region, shapely.points(np.reshape(x2, -1), np.reshape(y2, -1))), dtype=bool).reshape(la2.shape)
+            in1 = np.asarray(
+                shapely.covers(region, shapely.points(np.reshape(x1, -1), np.reshape(y1, -1))), dtype=bool
+            ).reshape(la1.shape)
+            in2 = np.asarray(
+                shapely.covers(region, shapely.points(np.reshape(x2, -1), np.reshape(y2, -1))), dtype=bool
+            ).reshape(la2.shape)
             ok = in1 & in2
         else:
             bx1, by1, bx2, by2 = (np.broadcast_to(v, shape).ravel() for v in (x1, y1, x2, y2))
-            ok = shapely.covers(region, shapely.linestrings(np.stack([np.column_stack([bx1, by1]), np.column_stack([bx2, by2])], axis=1)))
+            ok = shapely.covers(
+                region,
+                shapely.linestrings(np.stack([np.column_stack([bx1, by1]), np.column_stack([bx2, by2])], axis=1)),
+            )
         return np.asarray(ok, dtype=bool).reshape(shape)
 
     def nearest_allowed(self, lat_deg: float, lon_deg: float) -> LatLon:

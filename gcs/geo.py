@@ -21,21 +21,31 @@ from pyproj import CRS, Geod, Transformer
 GEOD = Geod(ellps="WGS84")
 
 
-def distance_m(lat1_deg: ArrayLike, lon1_deg: ArrayLike, lat2_deg: ArrayLike, lon2_deg: ArrayLike) -> NDArray[np.float64]:
+def distance_m(
+    lat1_deg: ArrayLike, lon1_deg: ArrayLike, lat2_deg: ArrayLike, lon2_deg: ArrayLike
+) -> NDArray[np.float64]:
     """Geodesic distance in metres between points, broadcast over arrays."""
-    lat1, lon1, lat2, lon2 = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (lat1_deg, lon1_deg, lat2_deg, lon2_deg)))
+    lat1, lon1, lat2, lon2 = np.broadcast_arrays(
+        *(np.asarray(a, dtype=float) for a in (lat1_deg, lon1_deg, lat2_deg, lon2_deg))
+    )
     _, _, dist = GEOD.inv(lon1.ravel(), lat1.ravel(), lon2.ravel(), lat2.ravel())
     return np.asarray(dist, dtype=float).reshape(lat1.shape)
 
 
-def azimuth_deg(lat1_deg: ArrayLike, lon1_deg: ArrayLike, lat2_deg: ArrayLike, lon2_deg: ArrayLike) -> NDArray[np.float64]:
+def azimuth_deg(
+    lat1_deg: ArrayLike, lon1_deg: ArrayLike, lat2_deg: ArrayLike, lon2_deg: ArrayLike
+) -> NDArray[np.float64]:
     """Forward azimuth (degrees clockwise from true north) from point 1 to point 2."""
-    lat1, lon1, lat2, lon2 = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (lat1_deg, lon1_deg, lat2_deg, lon2_deg)))
+    lat1, lon1, lat2, lon2 = np.broadcast_arrays(
+        *(np.asarray(a, dtype=float) for a in (lat1_deg, lon1_deg, lat2_deg, lon2_deg))
+    )
     az, _, _ = GEOD.inv(lon1.ravel(), lat1.ravel(), lon2.ravel(), lat2.ravel())
     return np.asarray(az, dtype=float).reshape(lat1.shape)
 
 
-def destination(lat_deg: ArrayLike, lon_deg: ArrayLike, azimuth: ArrayLike, distance: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def destination(
+    lat_deg: ArrayLike, lon_deg: ArrayLike, azimuth: ArrayLike, distance: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Point reached from (lat, lon) after ``distance`` metres along ``azimuth`` degrees."""
     lat, lon, az, d = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (lat_deg, lon_deg, azimuth, distance)))
     lon2, lat2, _ = GEOD.fwd(lon.ravel(), lat.ravel(), az.ravel(), d.ravel())
@@ -69,12 +79,14 @@ class LocalFrame:
     def __post_init__(self) -> None:
         if not (-90.0 <= self.ref_lat_deg <= 90.0 and -180.0 <= self.ref_lon_deg <= 180.0):
             raise ValueError(f"reference point out of range: lat={self.ref_lat_deg}, lon={self.ref_lon_deg}")
-        crs = CRS.from_proj4(f"+proj=aeqd +lat_0={self.ref_lat_deg} +lon_0={self.ref_lon_deg} +ellps=WGS84 +units=m +no_defs")
+        crs = CRS.from_proj4(
+            f"+proj=aeqd +lat_0={self.ref_lat_deg} +lon_0={self.ref_lon_deg} +ellps=WGS84 +units=m +no_defs"
+        )
         object.__setattr__(self, "_fwd", Transformer.from_crs("EPSG:4326", crs, always_xy=True))
         object.__setattr__(self, "_inv", Transformer.from_crs(crs, "EPSG:4326", always_xy=True))
 
     @classmethod
-    def around(cls, lat_deg: ArrayLike, lon_deg: ArrayLike) -> "LocalFrame":
+    def around(cls, lat_deg: ArrayLike, lon_deg: ArrayLike) -> LocalFrame:
         """A frame centred on the mean of the given points (fine for areas of a few km)."""
         lat = np.asarray(lat_deg, dtype=float)
         lon = np.asarray(lon_deg, dtype=float)

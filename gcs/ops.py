@@ -21,8 +21,9 @@ import asyncio
 import json
 import math
 import time
+from collections.abc import Awaitable, Callable
 from dataclasses import asdict, dataclass, field
-from typing import Any, Awaitable, Callable
+from typing import Any
 
 from .config import Fleet, Vehicle
 from .errors import InputError
@@ -39,7 +40,6 @@ MIN_SATELLITES = 6
 #: After battery and home are known, how long health / pre-arm may take to turn good before the check fails.
 HEALTH_GRACE_S = 3.0
 CHECKS = ("connection", "system_id", "autopilot", "health", "gps", "home", "battery", "fence", "armable")
-ACTIONS = ("takeoff", "hold", "rtl", "land", "fence")
 #: Actions that change what a vehicle does or enforces: a person confirms them (or passes --yes).
 CONFIRM = ("takeoff", "rtl", "land", "fence")
 
@@ -103,8 +103,10 @@ def select(fleet: Fleet, only: str | None) -> list[Vehicle]:
     known = {v.id: v for v in fleet.vehicles}
     unknown = [i for i in ids if i not in known]
     if unknown:
-        raise InputError(f"--only: unknown vehicle id{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}; "
-                         f"the fleet has {', '.join(known)}")
+        raise InputError(
+            f"--only: unknown vehicle id{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}; "
+            f"the fleet has {', '.join(known)}"
+        )
     seen: list[Vehicle] = []
     for i in ids:
         if known[i] not in seen:
@@ -169,7 +171,11 @@ def _connect_failure(vid: str, why: str) -> VehicleCheck:
     if "system id" in why:
         rep.checks += [Check("connection", True, "heard an autopilot"), Check("system_id", False, why)]
     elif "autopilot" in why and "heartbeat says" in why:
-        rep.checks += [Check("connection", True, "heard an autopilot"), Check("system_id", True), Check("autopilot", False, why)]
+        rep.checks += [
+            Check("connection", True, "heard an autopilot"),
+            Check("system_id", True),
+            Check("autopilot", False, why),
+        ]
     else:
         rep.checks.append(Check("connection", False, why))
     done = {c.name for c in rep.checks}
@@ -181,7 +187,7 @@ async def fence_on_board(link: UavLink, fleet: Fleet, timeout_s: float | None = 
     """Download the vehicle's fence and compare it with the fleet file's."""
     try:
         got = await link.call("geofence", "download_geofence", timeout_s=timeout_s)
-    except asyncio.TimeoutError:
+    except TimeoutError:
         return Check("fence", False, "TIMEOUT reading the fence back")
     except WedgedError as err:
         return Check("fence", False, f"WEDGED: {err}")
@@ -203,7 +209,9 @@ async def preflight_vehicle(link: UavLink, fleet: Fleet, wait_s: float = 8.0) ->
     rep.checks.append(Check("connection", True, f"{link.cfg.connection}"))
     rep.checks.append(Check("system_id", True, f"{link.system_id}"))
     want_ap = link.cfg.autopilot
-    rep.checks.append(Check("autopilot", True, f"{link.autopilot}" + ("" if want_ap == "auto" else f" (fleet file: {want_ap})")))
+    rep.checks.append(
+        Check("autopilot", True, f"{link.autopilot}" + ("" if want_ap == "auto" else f" (fleet file: {want_ap})"))
+    )
     # First everything a verdict needs (battery, home), then a short grace for health/pre-arm to settle:
     # a vehicle that is simply not ready must not hold the crew up for the whole wait.
     t0 = time.monotonic()
@@ -211,13 +219,23 @@ async def preflight_vehicle(link: UavLink, fleet: Fleet, wait_s: float = 8.0) ->
     grace = max(0.0, min(HEALTH_GRACE_S, wait_s - (time.monotonic() - t0)))
     await link.wait_for(lambda t: t.health_ok and t.armable, grace)
     tel = link.tel
-    rep.checks.append(Check("health", tel.health_ok, "global position and home ok" if tel.health_ok else "global position or home position not ok"))
+    rep.checks.append(
+        Check(
+            "health",
+            tel.health_ok,
+            "global position and home ok" if tel.health_ok else "global position or home position not ok",
+        )
+    )
     try:
         gps = await link.call("telemetry", "gps_info")
         fix, sats = int(gps.fix_type), int(gps.num_satellites)
         fix_name = getattr(gps.fix_type, "name", str(fix))
         ok = fix >= 3 and sats >= MIN_SATELLITES
-        rep.checks.append(Check("gps", ok, f"{fix_name}, {sats} satellites" + ("" if ok else f" (need 3D fix and >= {MIN_SATELLITES})")))
+        rep.checks.append(
+            Check(
+                "gps", ok, f"{fix_name}, {sats} satellites" + ("" if ok else f" (need 3D fix and >= {MIN_SATELLITES})")
+            )
+        )
     except Exception as err:
         rep.checks.append(Check("gps", False, f"no GPS info: {type(err).__name__}"))
     if math.isfinite(tel.home_lat):
@@ -234,12 +252,24 @@ async def preflight_vehicle(link: UavLink, fleet: Fleet, wait_s: float = 8.0) ->
         rep.checks.append(Check("home", False, "no home position reported"))
     if math.isfinite(tel.battery_pct):
         ok = tel.battery_pct >= fleet.battery.min_start_pct
-        rep.checks.append(Check("battery", ok, f"{tel.battery_pct:.0f}%" + ("" if ok else f" < min_start_pct {fleet.battery.min_start_pct:g}%")))
+        rep.checks.append(
+            Check(
+                "battery",
+                ok,
+                f"{tel.battery_pct:.0f}%" + ("" if ok else f" < min_start_pct {fleet.battery.min_start_pct:g}%"),
+            )
+        )
     else:
         rep.checks.append(Check("battery", False, "no battery report"))
     rep.checks.append(await fence_on_board(link, fleet))
     last = _last_text(link)
-    rep.checks.append(Check("armable", tel.armable, "pre-arm checks pass" if tel.armable else "not armable" + (f" (last message: {last})" if last else "")))
+    rep.checks.append(
+        Check(
+            "armable",
+            tel.armable,
+            "pre-arm checks pass" if tel.armable else "not armable" + (f" (last message: {last})" if last else ""),
+        )
+    )
     return rep
 
 
@@ -263,15 +293,24 @@ async def preflight(session: Session, wait_s: float = 8.0, timeout_s: float | No
         else:
             r = res.get(vid)
             why = f"{r.result} {r.detail}".strip() if isinstance(r, CommandResult) else "no result"
-            rep = VehicleCheck(vid, [Check("connection", True), Check("system_id", True), Check("autopilot", True),
-                                     Check("health", False, f"preflight {why}")])
+            rep = VehicleCheck(
+                vid,
+                [
+                    Check("connection", True),
+                    Check("system_id", True),
+                    Check("autopilot", True),
+                    Check("health", False, f"preflight {why}"),
+                ],
+            )
             rep.checks += [Check(n, None, "not checked") for n in CHECKS[4:]]
             out.append(rep)
     return out
 
 
 # ---------------------------------------------------------------------------- actions
-async def send_command(link: UavLink, name: str, cmd: dialect.MavCommand, timeout_s: float | None = None) -> CommandResult:
+async def send_command(
+    link: UavLink, name: str, cmd: dialect.MavCommand, timeout_s: float | None = None
+) -> CommandResult:
     """One :class:`gcs.fly.dialect.MavCommand` through MavlinkDirect; ok iff the COMMAND_ACK says ACCEPTED."""
     from mavsdk.plugins.mavlink_direct import MavlinkMessage
 
@@ -279,22 +318,41 @@ async def send_command(link: UavLink, name: str, cmd: dialect.MavCommand, timeou
 
     p = cmd.params
     if cmd.frame is None:
-        fields = {"target_system": link.system_id, "target_component": 1, "command": cmd.command, "confirmation": 0,
-                  **{f"param{i + 1}": (0.0 if isinstance(v, float) and math.isnan(v) else float(v)) for i, v in enumerate(p)}}
+        fields = {
+            "target_system": link.system_id,
+            "target_component": 1,
+            "command": cmd.command,
+            "confirmation": 0,
+            **{f"param{i + 1}": (0.0 if isinstance(v, float) and math.isnan(v) else float(v)) for i, v in enumerate(p)},
+        }
         msg_name = "COMMAND_LONG"
     else:
-        fields = {"target_system": link.system_id, "target_component": 1, "frame": cmd.frame, "command": cmd.command,
-                  "current": 0, "autocontinue": 0, "param1": float(p[0]), "param2": float(p[1]), "param3": float(p[2]),
-                  "param4": float(p[3]), "x": int(p[4]), "y": int(p[5]), "z": float(p[6])}
+        fields = {
+            "target_system": link.system_id,
+            "target_component": 1,
+            "frame": cmd.frame,
+            "command": cmd.command,
+            "current": 0,
+            "autocontinue": 0,
+            "param1": float(p[0]),
+            "param2": float(p[1]),
+            "param3": float(p[2]),
+            "param4": float(p[3]),
+            "x": int(p[4]),
+            "y": int(p[5]),
+            "z": float(p[6]),
+        }
         msg_name = "COMMAND_INT"
     # JSON has no NaN: "keep current" parameters travel as 0, which both stacks read as "no change" here.
-    msg = MavlinkMessage(message_name=msg_name, target_system_id=link.system_id, target_component_id=1, fields_json=json.dumps(fields))
+    msg = MavlinkMessage(
+        message_name=msg_name, target_system_id=link.system_id, target_component_id=1, fields_json=json.dumps(fields)
+    )
     t0 = time.monotonic()
     try:
         ack = await link.call("direct", "send_command", msg, timeout_s=timeout_s)
     except KeyError:
         return CommandResult(link.id, name, False, "NOT_CONNECTED", 0.0)
-    except asyncio.TimeoutError:
+    except TimeoutError:
         return CommandResult(link.id, name, False, "TIMEOUT", time.monotonic() - t0, detail="no COMMAND_ACK")
     except WedgedError as err:
         return CommandResult(link.id, name, False, "WEDGED", time.monotonic() - t0, detail=str(err))
@@ -305,7 +363,14 @@ async def send_command(link: UavLink, name: str, cmd: dialect.MavCommand, timeou
         code = int(json.loads(ack.fields_json).get("result"))
     except (ValueError, TypeError, json.JSONDecodeError):
         return CommandResult(link.id, name, False, "BAD_ACK", time.monotonic() - t0)
-    return CommandResult(link.id, name, code == 0, MAV_RESULT_NAMES.get(code, f"MAV_RESULT_{code}"), time.monotonic() - t0, mav_result=code)
+    return CommandResult(
+        link.id,
+        name,
+        code == 0,
+        MAV_RESULT_NAMES.get(code, f"MAV_RESULT_{code}"),
+        time.monotonic() - t0,
+        mav_result=code,
+    )
 
 
 async def do_hold(link: UavLink) -> CommandResult:
@@ -326,7 +391,9 @@ async def do_takeoff(link: UavLink, fleet: Fleet, wait_s: float = 8.0) -> Comman
         return CommandResult(link.id, "takeoff", False, f"TAKEOFF_ALT_{alt.result}", alt.latency_s, detail=alt.detail)
     arm = await link.arm()
     if not arm.ok:
-        return CommandResult(link.id, "takeoff", False, f"ARM_{arm.result}", arm.latency_s, detail=arm.detail or _last_text(link))
+        return CommandResult(
+            link.id, "takeoff", False, f"ARM_{arm.result}", arm.latency_s, detail=arm.detail or _last_text(link)
+        )
     return await link.takeoff()
 
 
@@ -344,7 +411,11 @@ async def act(session: Session, action: str, wait_s: float = 8.0, timeout_s: flo
     if action not in fns:
         raise InputError(f"unknown action {action!r}; expected one of {', '.join(fns)}")
     # Bound per vehicle: takeoff runs a preflight first; fence is upload + download.
-    limit = timeout_s if timeout_s is not None else {"takeoff": wait_s + 6 * cmd_s + 5, "fence": 3 * cmd_s + 2}.get(action, cmd_s + 2)
+    limit = (
+        timeout_s
+        if timeout_s is not None
+        else {"takeoff": wait_s + 6 * cmd_s + 5, "fence": 3 * cmd_s + 2}.get(action, cmd_s + 2)
+    )
     res = await each(session.connected(), fns[action], limit, action)
     if action in ("hold", "rtl", "land", "takeoff"):
         await asyncio.sleep(min(1.5, cmd_s))  # let the next HEARTBEAT show the new mode
@@ -376,11 +447,25 @@ def status_row(link: UavLink | None, vid: str, error: str | None = None) -> dict
     def num(x: float, nd: int) -> float | None:
         return round(x, nd) if math.isfinite(x) else None
 
-    return {"id": vid, "connected": True, "system_id": link.system_id, "autopilot": link.autopilot,
-            "link_ok": link.link_ok(), "link_age_s": num(age, 2), "mode": t.flight_mode, "armed": t.armed,
-            "in_air": t.in_air, "landed_state": t.landed_state, "lat": num(t.lat, 7), "lon": num(t.lon, 7),
-            "rel_alt_m": num(t.rel_alt_m, 1), "alt_amsl_m": num(t.alt_amsl_m, 1), "battery_pct": num(t.battery_pct, 1),
-            "voltage_v": num(t.voltage_v, 2), "last_text": _last_text(link)}
+    return {
+        "id": vid,
+        "connected": True,
+        "system_id": link.system_id,
+        "autopilot": link.autopilot,
+        "link_ok": link.link_ok(),
+        "link_age_s": num(age, 2),
+        "mode": t.flight_mode,
+        "armed": t.armed,
+        "in_air": t.in_air,
+        "landed_state": t.landed_state,
+        "lat": num(t.lat, 7),
+        "lon": num(t.lon, 7),
+        "rel_alt_m": num(t.rel_alt_m, 1),
+        "alt_amsl_m": num(t.alt_amsl_m, 1),
+        "battery_pct": num(t.battery_pct, 1),
+        "voltage_v": num(t.voltage_v, 2),
+        "last_text": _last_text(link),
+    }
 
 
 def status_rows(session: Session) -> list[dict[str, Any]]:

@@ -40,7 +40,9 @@ def read_points_csv(path: str | Path) -> PointsCsv:
     header = [c.strip().lower() for c in rows[0]]
     for col in REQUIRED:
         if col not in header:
-            raise InputError(f"{path}: row 1: column {col}: missing from the header (got {','.join(header) or 'nothing'}; need id,lat,lon)")
+            raise InputError(
+                f"{path}: row 1: column {col}: missing from the header (got {','.join(header) or 'nothing'}; need id,lat,lon)"
+            )
     idx = {c: header.index(c) for c in REQUIRED}
     ids: list[str] = []
     seen: dict[str, int] = {}
@@ -65,7 +67,9 @@ def read_points_csv(path: str | Path) -> PointsCsv:
             if not math.isfinite(v):
                 raise InputError(f"{path}: row {n}: column {col}: not a finite number: {raw!r}")
             if abs(v) > LIMITS[col]:
-                raise InputError(f"{path}: row {n}: column {col}: {raw} is out of range [-{LIMITS[col]:g}, {LIMITS[col]:g}]")
+                raise InputError(
+                    f"{path}: row {n}: column {col}: {raw} is out of range [-{LIMITS[col]:g}, {LIMITS[col]:g}]"
+                )
             vals.append(v)
         seen[uid] = n
         ids.append(uid)

@@ -9,7 +9,7 @@ Like PX4 SITL instance *i*, the vehicle sends from its own socket to
 from __future__ import annotations
 
 import asyncio
-from typing import Callable
+from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -29,8 +29,9 @@ class MavEndpoint(asyncio.DatagramProtocol):
         self.handler_errors = 0
 
     @classmethod
-    async def open(cls, system_id: int, component_id: int, remote: tuple[str, int], handler: Handler,
-                   bind_host: str = "127.0.0.1") -> "MavEndpoint":
+    async def open(
+        cls, system_id: int, component_id: int, remote: tuple[str, int], handler: Handler, bind_host: str = "127.0.0.1"
+    ) -> MavEndpoint:
         loop = asyncio.get_running_loop()
         ep = cls(system_id, component_id, remote, handler)
         await loop.create_datagram_endpoint(lambda: ep, local_addr=(bind_host, 0))
@@ -44,7 +45,12 @@ class MavEndpoint(asyncio.DatagramProtocol):
             return
         # A datagram carries whole packets: never let a truncated one swallow the next datagram.
         mav = self.mav
-        mav.buf, mav.buf_index, mav.expected_length, mav.have_prefix_error = bytearray(), 0, mavlink.HEADER_LEN_V1 + 2, False
+        mav.buf, mav.buf_index, mav.expected_length, mav.have_prefix_error = (
+            bytearray(),
+            0,
+            mavlink.HEADER_LEN_V1 + 2,
+            False,
+        )
         try:
             msgs = self.mav.parse_buffer(data)
         except Exception:  # a malformed datagram must never stop the vehicle
@@ -58,7 +64,10 @@ class MavEndpoint(asyncio.DatagramProtocol):
             except Exception as err:  # asyncio would close the transport: keep the vehicle on the air
                 self.handler_errors += 1
                 if self.handler_errors <= 5:
-                    print(f"sitl: sysid {self.mav.srcSystem}: {m.get_type()} handling failed: {type(err).__name__}: {err}", flush=True)
+                    print(
+                        f"sitl: sysid {self.mav.srcSystem}: {m.get_type()} handling failed: {type(err).__name__}: {err}",
+                        flush=True,
+                    )
 
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable while nobody listens yet: expected, ignore.

@@ -23,8 +23,15 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass
 
-FAULT_PARAMS = ("SIM_LINK_LOSS_S", "SIM_BAT_DRAIN", "SIM_BAT_STEP", "SIM_BAT_MIN_PCT",
-                "SIM_CMD_REJECT", "SIM_GPS_LOSS", "SIM_NO_ARM")
+FAULT_PARAMS = (
+    "SIM_LINK_LOSS_S",
+    "SIM_BAT_DRAIN",
+    "SIM_BAT_STEP",
+    "SIM_BAT_MIN_PCT",
+    "SIM_CMD_REJECT",
+    "SIM_GPS_LOSS",
+    "SIM_NO_ARM",
+)
 
 
 @dataclass(frozen=True)
@@ -54,14 +61,26 @@ class Faults:
 def add_fault_arguments(p: argparse.ArgumentParser) -> None:
     """The fault flags shared by ``gcs sim`` (applied to every vehicle)."""
     g = p.add_argument_group("faults (all vehicles; also settable at run time as SIM_* parameters)")
-    g.add_argument("--link-loss-s", type=float, default=0.0, metavar="S", help="silence the link for S seconds at start")
+    g.add_argument(
+        "--link-loss-s", type=float, default=0.0, metavar="S", help="silence the link for S seconds at start"
+    )
     g.add_argument("--bat-drain", type=float, default=1.0, metavar="X", help="battery drain multiplier (SIM_BAT_DRAIN)")
     g.add_argument("--bat-step-pct", type=float, default=0.0, metavar="P", help="start with P percent already used")
-    g.add_argument("--bat-min-pct", type=float, default=0.0, metavar="P", help="battery floor in percent (SIM_BAT_MIN_PCT)")
+    g.add_argument(
+        "--bat-min-pct", type=float, default=0.0, metavar="P", help="battery floor in percent (SIM_BAT_MIN_PCT)"
+    )
     g.add_argument("--cmd-reject", type=int, default=0, metavar="CMD", help="deny MAV_CMD CMD (-1: every command)")
     g.add_argument("--gps-loss", action="store_true", help="no GPS fix")
     g.add_argument("--no-arm", action="store_true", help="never armable")
 
 
 def faults_from_args(args: argparse.Namespace) -> Faults:
-    return Faults(args.link_loss_s, args.bat_drain, args.bat_step_pct, args.bat_min_pct, args.cmd_reject, args.gps_loss, args.no_arm)
+    return Faults(
+        args.link_loss_s,
+        args.bat_drain,
+        args.bat_step_pct,
+        args.bat_min_pct,
+        args.cmd_reject,
+        args.gps_loss,
+        args.no_arm,
+    )

@@ -53,7 +53,7 @@ def items_problem(items: list[FenceItem]) -> str | None:
             n = int(it.param1)
             if n < 3:
                 return f"item {i}: polygon with {n} vertices"
-            run = items[i:i + n]
+            run = items[i : i + n]
             if len(run) < n or any(r.command != it.command for r in run):
                 return f"item {i}: polygon declares {n} vertices but has fewer"
             i += n
@@ -80,7 +80,7 @@ class VehicleFence:
             it = items[i]
             if it.command in (POLY_IN, POLY_OUT):
                 n = int(it.param1)
-                ring = [(r.lat_deg, r.lon_deg) for r in items[i:i + n]]
+                ring = [(r.lat_deg, r.lon_deg) for r in items[i : i + n]]
                 ring = tuple(ring + [ring[0]])
                 (inclusions if it.command == POLY_IN else exclusions).append(ring)
                 i += n

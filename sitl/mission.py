@@ -11,7 +11,7 @@ and uploads are answered MAV_MISSION_UNSUPPORTED.
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -23,8 +23,13 @@ MAX_REREQUESTS = 20
 
 
 class MissionServer:
-    def __init__(self, fence: VehicleFence, send: Callable[[mavlink.MAVLink_message], None],
-                 mav: mavlink.MAVLink, on_fence_changed: Callable[[], None] | None = None) -> None:
+    def __init__(
+        self,
+        fence: VehicleFence,
+        send: Callable[[mavlink.MAVLink_message], None],
+        mav: mavlink.MAVLink,
+        on_fence_changed: Callable[[], None] | None = None,
+    ) -> None:
         self.fence = fence
         self.send = send
         self.mav = mav
@@ -41,7 +46,11 @@ class MissionServer:
         self.send(self.mav.mission_ack_encode(peer[0], peer[1], result, mission_type))
 
     def _request(self, now_s: float) -> None:
-        self.send(self.mav.mission_request_int_encode(self._up_peer[0], self._up_peer[1], len(self._up_items), MISSION_TYPE_FENCE))
+        self.send(
+            self.mav.mission_request_int_encode(
+                self._up_peer[0], self._up_peer[1], len(self._up_items), MISSION_TYPE_FENCE
+            )
+        )
         self._up_last_req_s = now_s
 
     def handle(self, m: mavlink.MAVLink_message, now_s: float) -> bool:
@@ -94,9 +103,25 @@ class MissionServer:
                 return True
             it = items[m.seq]
             z = it.alt_m if math.isfinite(it.alt_m) else 0.0
-            self.send(self.mav.mission_item_int_encode(
-                peer[0], peer[1], m.seq, it.frame, it.command, 0, 1, it.param1, it.param2, 0.0, 0.0,
-                int(round(it.lat_deg * 1e7)), int(round(it.lon_deg * 1e7)), z, mtype))
+            self.send(
+                self.mav.mission_item_int_encode(
+                    peer[0],
+                    peer[1],
+                    m.seq,
+                    it.frame,
+                    it.command,
+                    0,
+                    1,
+                    it.param1,
+                    it.param2,
+                    0.0,
+                    0.0,
+                    int(round(it.lat_deg * 1e7)),
+                    int(round(it.lon_deg * 1e7)),
+                    z,
+                    mtype,
+                )
+            )
         elif t == "MISSION_CLEAR_ALL":
             if mtype in (MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_ALL):
                 self.fence.set_items([])

@@ -11,8 +11,8 @@ AUTOPILOT_VERSION): the int32 bits are reinterpreted as the float field.
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 MAV_PARAM_TYPE_INT32 = 6
 MAV_PARAM_TYPE_REAL32 = 9
@@ -61,11 +61,19 @@ DEFAULTS: dict[str, tuple[float | int, bool, str]] = {
     "BAT_LOW_THR": (0.15, False, "low-battery warning threshold, fraction"),
     "BAT_CRIT_THR": (0.07, False, "critical threshold (COM_LOW_BAT_ACT applies), fraction"),
     "BAT_EMERGEN_THR": (0.05, False, "emergency threshold (land), fraction"),
-    "COM_LOW_BAT_ACT": (3, True, "0 warning, 2 land at critical, 3 return at critical and land at emergency "
-                        "(PX4 default is 0; 3 here so the simulated vehicles protect themselves)"),
+    "COM_LOW_BAT_ACT": (
+        3,
+        True,
+        "0 warning, 2 land at critical, 3 return at critical and land at emergency "
+        "(PX4 default is 0; 3 here so the simulated vehicles protect themselves)",
+    ),
     "SYS_HITL": (0, True, "hardware-in-the-loop (MAVSDK reads it; always 0)"),
     # simulator and faults (see sitl/faults.py)
-    "SIM_BAT_DRAIN": (1.0, False, "multiplier on the energy-model drain (PX4's SIM_BAT_DRAIN is a drain time in s; here a factor)"),
+    "SIM_BAT_DRAIN": (
+        1.0,
+        False,
+        "multiplier on the energy-model drain (PX4's SIM_BAT_DRAIN is a drain time in s; here a factor)",
+    ),
     "SIM_BAT_MIN_PCT": (0.0, False, "the simulated battery never drops below this percentage (PX4 SITL default 50)"),
     "SIM_BAT_STEP": (0.0, False, "fault: writing X > 0 removes X percent of charge at once, then reads back 0"),
     "SIM_LINK_LOSS_S": (0.0, False, "fault: writing X > 0 silences the link (both ways) for X wall-clock seconds"),
@@ -138,5 +146,10 @@ class ParamStore:
 
     def value_fields(self, p: Param) -> tuple[bytes, float, int, int, int]:
         """Arguments for ``param_value_encode``."""
-        return (p.name.encode("ascii"), encode_value(p.value, p.is_int),
-                MAV_PARAM_TYPE_INT32 if p.is_int else MAV_PARAM_TYPE_REAL32, self.count(), self.index_of(p.name))
+        return (
+            p.name.encode("ascii"),
+            encode_value(p.value, p.is_int),
+            MAV_PARAM_TYPE_INT32 if p.is_int else MAV_PARAM_TYPE_REAL32,
+            self.count(),
+            self.index_of(p.name),
+        )

@@ -15,15 +15,6 @@ from dataclasses import dataclass
 
 
 @dataclass
-class Limits:
-    cruise_m_s: float = 5.0
-    max_speed_m_s: float = 12.0
-    accel_m_s2: float = 3.0
-    climb_m_s: float = 3.0
-    descent_m_s: float = 1.5
-
-
-@dataclass
 class Kinematics:
     """State in metres (x east, y north, z up above home) and m/s."""
 
@@ -46,8 +37,17 @@ class Kinematics:
     def stop(self) -> None:
         self.vx_m_s = self.vy_m_s = self.vz_m_s = 0.0
 
-    def step(self, dt_s: float, target_x_m: float, target_y_m: float, target_z_m: float,
-             speed_m_s: float, climb_m_s: float, descent_m_s: float, accel_m_s2: float) -> None:
+    def step(
+        self,
+        dt_s: float,
+        target_x_m: float,
+        target_y_m: float,
+        target_z_m: float,
+        speed_m_s: float,
+        climb_m_s: float,
+        descent_m_s: float,
+        accel_m_s2: float,
+    ) -> None:
         """Advance ``dt_s`` toward the target: trapezoidal speed profile per axis group."""
         if dt_s <= 0:
             return

@@ -20,8 +20,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import time
+from collections.abc import AsyncIterator, Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import AsyncIterator, Iterable, Sequence
 
 from gcs.config import Airframe, Fleet
 from gcs.geo import destination
@@ -44,7 +44,9 @@ class FleetSpec:
     extra: dict = field(default_factory=dict)
 
 
-def spread_homes(lat_deg: float, lon_deg: float, alt_amsl_m: float, count: int, spread_m: float) -> list[tuple[float, float, float]]:
+def spread_homes(
+    lat_deg: float, lon_deg: float, alt_amsl_m: float, count: int, spread_m: float
+) -> list[tuple[float, float, float]]:
     """``count`` homes in a row going east, ``spread_m`` apart (like PX4 SITL's multi-vehicle spawn)."""
     lat, lon = destination([lat_deg] * count, [lon_deg] * count, [90.0] * count, [i * spread_m for i in range(count)])
     return [(float(a), float(b), alt_amsl_m) for a, b in zip(lat, lon)]
@@ -67,16 +69,33 @@ def specs_from_fleet(fleet: Fleet, faults: Faults | None = None, params: dict | 
     out = []
     for v in fleet.vehicles:
         if not v.connection.startswith(("udpin://", "udp://")):
-            raise ValueError(f"vehicle {v.id}: the built-in simulator needs a udpin:// connection, got {v.connection!r}")
-        out.append(VehicleConfig(v.system_id, v.home.lat, v.home.lon, v.home.alt_amsl_m, port_of(v.connection),
-                                 fleet.airframe_of(v), dict(overrides)))
+            raise ValueError(
+                f"vehicle {v.id}: the built-in simulator needs a udpin:// connection, got {v.connection!r}"
+            )
+        out.append(
+            VehicleConfig(
+                v.system_id,
+                v.home.lat,
+                v.home.lon,
+                v.home.alt_amsl_m,
+                port_of(v.connection),
+                fleet.airframe_of(v),
+                dict(overrides),
+            )
+        )
     return out
 
 
-def specs_from_homes(homes: Sequence[tuple[float, float, float]], base_port: int = DEFAULT_BASE_PORT,
-                     system_ids: Sequence[int] | None = None, ports: Sequence[int] | None = None,
-                     airframe: Airframe | None = None, faults: Faults | Sequence[Faults] | None = None,
-                     params: dict | Sequence[dict] | None = None, log_commands: bool = False) -> list[VehicleConfig]:
+def specs_from_homes(
+    homes: Sequence[tuple[float, float, float]],
+    base_port: int = DEFAULT_BASE_PORT,
+    system_ids: Sequence[int] | None = None,
+    ports: Sequence[int] | None = None,
+    airframe: Airframe | None = None,
+    faults: Faults | Sequence[Faults] | None = None,
+    params: dict | Sequence[dict] | None = None,
+    log_commands: bool = False,
+) -> list[VehicleConfig]:
     """Vehicle i: system id ``i+1`` (or ``system_ids[i]``), port ``base_port+i`` (or ``ports[i]``)."""
     n = len(homes)
     out = []
@@ -84,9 +103,18 @@ def specs_from_homes(homes: Sequence[tuple[float, float, float]], base_port: int
         f = faults[i] if isinstance(faults, (list, tuple)) else faults
         pr = params[i] if isinstance(params, (list, tuple)) else params
         overrides = {**(f.to_params() if f else {}), **(pr or {})}
-        out.append(VehicleConfig(system_ids[i] if system_ids else i + 1, lat, lon, alt,
-                                 ports[i] if ports else base_port + i, airframe or Airframe(), overrides,
-                                 log_commands=log_commands))
+        out.append(
+            VehicleConfig(
+                system_ids[i] if system_ids else i + 1,
+                lat,
+                lon,
+                alt,
+                ports[i] if ports else base_port + i,
+                airframe or Airframe(),
+                overrides,
+                log_commands=log_commands,
+            )
+        )
     if len({c.system_id for c in out}) != n:
         raise ValueError("system ids must be distinct")
     return out
@@ -112,8 +140,13 @@ class SimFleet:
     async def open(self) -> None:
         for cfg in self.spec.vehicles:
             holder: list[SimVehicle] = []
-            ep = await MavEndpoint.open(cfg.system_id, cfg.component_id, (self.spec.host, cfg.port),
-                                        lambda m, h=holder: h[0].handle(m), bind_host=self.spec.host)
+            ep = await MavEndpoint.open(
+                cfg.system_id,
+                cfg.component_id,
+                (self.spec.host, cfg.port),
+                lambda m, h=holder: h[0].handle(m),
+                bind_host=self.spec.host,
+            )
             v = SimVehicle(cfg, send=ep.send, mav=ep.mav)
             holder.append(v)
             self.vehicles.append(v)
@@ -158,19 +191,32 @@ class SimFleet:
 
     @classmethod
     @contextlib.asynccontextmanager
-    async def start(cls, homes: Sequence[tuple[float, float, float]] | None = None, *, base_port: int = DEFAULT_BASE_PORT,
-                    system_ids: Sequence[int] | None = None, ports: Sequence[int] | None = None,
-                    airframe: Airframe | None = None, faults: Faults | Sequence[Faults] | None = None,
-                    params: dict | Sequence[dict] | None = None, time_scale: float = 1.0, tick_hz: float | None = None,
-                    vehicles: Iterable[VehicleConfig] | None = None, log_commands: bool = False,
-                    rates: str | None = None) -> AsyncIterator["SimFleet"]:
+    async def start(
+        cls,
+        homes: Sequence[tuple[float, float, float]] | None = None,
+        *,
+        base_port: int = DEFAULT_BASE_PORT,
+        system_ids: Sequence[int] | None = None,
+        ports: Sequence[int] | None = None,
+        airframe: Airframe | None = None,
+        faults: Faults | Sequence[Faults] | None = None,
+        params: dict | Sequence[dict] | None = None,
+        time_scale: float = 1.0,
+        tick_hz: float | None = None,
+        vehicles: Iterable[VehicleConfig] | None = None,
+        log_commands: bool = False,
+        rates: str | None = None,
+    ) -> AsyncIterator[SimFleet]:
         """Start vehicles in the running loop; stop them on exit.
 
         ``rates``: "normal" (PX4's default GCS-link stream rates) or "onboard" (PX4 SITL's API
         link); None keeps each VehicleConfig's own. ``tick_hz`` defaults to 50 (100 for onboard).
         """
-        cfgs = list(vehicles) if vehicles is not None else specs_from_homes(
-            homes or [], base_port, system_ids, ports, airframe, faults, params, log_commands)
+        cfgs = (
+            list(vehicles)
+            if vehicles is not None
+            else specs_from_homes(homes or [], base_port, system_ids, ports, airframe, faults, params, log_commands)
+        )
         if rates is not None:
             for c in cfgs:
                 c.rates = rates
@@ -184,8 +230,9 @@ class SimFleet:
             await fleet.close()
 
 
-async def run_fleet(vehicles: list[VehicleConfig], time_scale: float = 1.0, tick_hz: float = 50.0,
-                    stop: asyncio.Event | None = None) -> SimFleet:
+async def run_fleet(
+    vehicles: list[VehicleConfig], time_scale: float = 1.0, tick_hz: float = 50.0, stop: asyncio.Event | None = None
+) -> SimFleet:
     """Run until ``stop`` is set (or the task is cancelled); always closes the sockets."""
     fleet = SimFleet(FleetSpec(vehicles, time_scale=time_scale, tick_hz=tick_hz))
     await fleet.open()

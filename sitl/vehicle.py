@@ -24,9 +24,9 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter, deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -48,11 +48,17 @@ INT32_MAX = 0x7FFFFFFF
 FORCE_MAGIC = 21196
 FENCE_CHECK_S = 0.2  # breach check period, simulated seconds
 
-SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-           | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-           | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_AHRS
-           | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
-           | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+SENSORS = (
+    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mavlink.MAV_SYS_STATUS_SENSOR_GPS
+    | mavlink.MAV_SYS_STATUS_AHRS
+    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+    | mavlink.MAV_SYS_STATUS_PREARM_CHECK
+)
 
 #: PX4 MAVLINK_MODE_NORMAL default stream rates (mavlink_main.cpp), Hz.
 DEFAULT_RATES_HZ: dict[int, float] = {
@@ -136,15 +142,23 @@ class Received:
 class SimVehicle:
     """State machine + message handling of one vehicle. The fleet runner drives :meth:`tick`."""
 
-    def __init__(self, cfg: VehicleConfig, send: Callable[[mavlink.MAVLink_message], None] | None = None,
-                 mav: mavlink.MAVLink | None = None) -> None:
+    def __init__(
+        self,
+        cfg: VehicleConfig,
+        send: Callable[[mavlink.MAVLink_message], None] | None = None,
+        mav: mavlink.MAVLink | None = None,
+    ) -> None:
         self.cfg = cfg
         self.system_id = cfg.system_id
         self.frame = LocalFrame(cfg.home_lat_deg, cfg.home_lon_deg)
         self.home = (cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_amsl_m)
         a = cfg.airframe
-        defaults = {"MPC_XY_CRUISE": a.cruise_speed_m_s, "MPC_XY_VEL_MAX": a.max_speed_m_s,
-                    "MPC_Z_VEL_MAX_UP": a.climb_rate_m_s, "MPC_Z_VEL_MAX_DN": a.descent_rate_m_s}
+        defaults = {
+            "MPC_XY_CRUISE": a.cruise_speed_m_s,
+            "MPC_XY_VEL_MAX": a.max_speed_m_s,
+            "MPC_Z_VEL_MAX_UP": a.climb_rate_m_s,
+            "MPC_Z_VEL_MAX_DN": a.descent_rate_m_s,
+        }
         self.params = ParamStore({**defaults, **cfg.params})
         self.params.on_change(self._param_changed)
         self.kin = Kinematics()
@@ -261,14 +275,19 @@ class SimVehicle:
             if self.armed:
                 base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
             if MODE_OF_NAV[self.nav][0] == MAIN_AUTO:
-                base |= (mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-                         | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)
+                base |= (
+                    mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+                    | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+                    | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+                )
             else:
                 base |= mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
             state = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
             if self.failsafe:
                 state = mavlink.MAV_STATE_CRITICAL
-            return mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base, self.custom_mode, state, 3)
+            return mav.heartbeat_encode(
+                mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base, self.custom_mode, state, 3
+            )
         if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
             health = SENSORS
             if not self.gps_ok:
@@ -276,56 +295,118 @@ class SimVehicle:
             if not self.armable()[0]:
                 health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
             b = self.battery
-            return mav.sys_status_encode(SENSORS, SENSORS, health, 100, int(b.voltage_v * 1000), int(b.current_a * 100),
-                                         int(round(b.remaining_pct)), 0, 0, 0, 0, 0, 0)
+            return mav.sys_status_encode(
+                SENSORS,
+                SENSORS,
+                health,
+                100,
+                int(b.voltage_v * 1000),
+                int(b.current_a * 100),
+                int(round(b.remaining_pct)),
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
         if msg_id == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             if not self.gps_ok:
                 return None  # PX4 stops publishing an invalid global position
             lat, lon = self.lat_lon
             hdg = int(math.degrees(k.yaw_rad) % 360 * 100)
-            return mav.global_position_int_encode(self._boot_ms(), int(round(lat * 1e7)), int(round(lon * 1e7)),
-                                                  int(self.alt_amsl_m * 1000), int(k.z_m * 1000), int(k.vy_m_s * 100),
-                                                  int(k.vx_m_s * 100), int(-k.vz_m_s * 100), hdg)
+            return mav.global_position_int_encode(
+                self._boot_ms(),
+                int(round(lat * 1e7)),
+                int(round(lon * 1e7)),
+                int(self.alt_amsl_m * 1000),
+                int(k.z_m * 1000),
+                int(k.vy_m_s * 100),
+                int(k.vx_m_s * 100),
+                int(-k.vz_m_s * 100),
+                hdg,
+            )
         if msg_id == mavlink.MAVLINK_MSG_ID_GPS_RAW_INT:
             lat, lon = self.lat_lon
             if self.gps_ok:
-                return mav.gps_raw_int_encode(int(time.time() * 1e6), mavlink.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)),
-                                              int(round(lon * 1e7)), int(self.alt_amsl_m * 1000), 80, 120,
-                                              int(k.ground_speed_m_s * 100), int(math.degrees(k.yaw_rad) % 360 * 100), 12)
-            return mav.gps_raw_int_encode(int(time.time() * 1e6), mavlink.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 9999, 9999, 0, 0, 0)
+                return mav.gps_raw_int_encode(
+                    int(time.time() * 1e6),
+                    mavlink.GPS_FIX_TYPE_3D_FIX,
+                    int(round(lat * 1e7)),
+                    int(round(lon * 1e7)),
+                    int(self.alt_amsl_m * 1000),
+                    80,
+                    120,
+                    int(k.ground_speed_m_s * 100),
+                    int(math.degrees(k.yaw_rad) % 360 * 100),
+                    12,
+                )
+            return mav.gps_raw_int_encode(
+                int(time.time() * 1e6), mavlink.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 9999, 9999, 0, 0, 0
+            )
         if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
             # Tilt into the direction of travel, a few degrees per m/s (cosmetic).
             pitch = -math.radians(min(25.0, 2.0 * k.ground_speed_m_s))
-            return mav.attitude_encode(self._boot_ms(), 0.0, pitch, (k.yaw_rad + math.pi) % (2 * math.pi) - math.pi, 0.0, 0.0, 0.0)
+            return mav.attitude_encode(
+                self._boot_ms(), 0.0, pitch, (k.yaw_rad + math.pi) % (2 * math.pi) - math.pi, 0.0, 0.0, 0.0
+            )
         if msg_id == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             return mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, self.landed_state)
         if msg_id == mavlink.MAVLINK_MSG_ID_BATTERY_STATUS:
             b = self.battery
             cells = [min(65534, int(b.voltage_v * 1000))] + [65535] * 9
-            return mav.battery_status_encode(0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 2500, cells,
-                                             int(b.current_a * 100), int(b.consumed_mah), int(b.used_j / 100),
-                                             int(round(b.remaining_pct)))
+            return mav.battery_status_encode(
+                0,
+                mavlink.MAV_BATTERY_FUNCTION_ALL,
+                mavlink.MAV_BATTERY_TYPE_LIPO,
+                2500,
+                cells,
+                int(b.current_a * 100),
+                int(b.consumed_mah),
+                int(b.used_j / 100),
+                int(round(b.remaining_pct)),
+            )
         if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
             lat, lon, alt = self.home
-            return mav.home_position_encode(int(round(lat * 1e7)), int(round(lon * 1e7)), int(alt * 1000), 0.0, 0.0, 0.0,
-                                            [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(time.time() * 1e6))
+            return mav.home_position_encode(
+                int(round(lat * 1e7)),
+                int(round(lon * 1e7)),
+                int(alt * 1000),
+                0.0,
+                0.0,
+                0.0,
+                [1.0, 0.0, 0.0, 0.0],
+                0.0,
+                0.0,
+                0.0,
+                int(time.time() * 1e6),
+            )
         if msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             return mav.local_position_ned_encode(self._boot_ms(), k.y_m, k.x_m, -k.z_m, k.vy_m_s, k.vx_m_s, -k.vz_m_s)
         if msg_id == mavlink.MAVLINK_MSG_ID_VFR_HUD:
             hdg = int(math.degrees(k.yaw_rad) % 360)
-            return mav.vfr_hud_encode(k.ground_speed_m_s, k.ground_speed_m_s, hdg, 50 if self.armed else 0, self.alt_amsl_m, k.vz_m_s)
+            return mav.vfr_hud_encode(
+                k.ground_speed_m_s, k.ground_speed_m_s, hdg, 50 if self.armed else 0, self.alt_amsl_m, k.vz_m_s
+            )
         if msg_id == mavlink.MAVLINK_MSG_ID_ALTITUDE:
             a = self.alt_amsl_m
             return mav.altitude_encode(int(time.time() * 1e6), a, a, k.z_m, k.z_m, k.z_m, float("nan"))
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT)
+            caps = (
+                mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+            )
             # flight_sw_version 1.16.0 release (major<<24 | minor<<16 | patch<<8 | type 255)
             uid = 0x5349_544C_0000_0000 | self.system_id
-            return mav.autopilot_version_encode(caps, (1 << 24) | (16 << 16) | (0 << 8) | 255, 0, 0, 0,
-                                                [0] * 8, [0] * 8, [0] * 8, 0, 0, uid)
+            return mav.autopilot_version_encode(
+                caps, (1 << 24) | (16 << 16) | (0 << 8) | 255, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid
+            )
         return None
 
     def emit_due(self, now_wall_s: float) -> None:
@@ -355,7 +436,9 @@ class SimVehicle:
                 self.gcs_heartbeat_wall_s = time.monotonic()
                 self.gcs_link_lost = False
         elif t == "COMMAND_LONG":
-            self._command(m, int(m.command), None, (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7))
+            self._command(
+                m, int(m.command), None, (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
+            )
         elif t == "COMMAND_INT":
             self._command(m, int(m.command), int(m.frame), (m.param1, m.param2, m.param3, m.param4, m.x, m.y, m.z))
         elif t.startswith("PARAM_"):
@@ -387,15 +470,22 @@ class SimVehicle:
                 self.statustext(mavlink.MAV_SEVERITY_ERROR, f"command {cmd} failed: {err}"[:50])
         self.commands.append(Received(time.monotonic(), m.get_type(), cmd, frame, result, tuple(p)))
         if self.cfg.log_commands:
-            print(f"sitl[{self.system_id}] {m.get_type()} cmd={cmd} frame={frame} params={tuple(p)} -> result {result}", flush=True)
+            print(
+                f"sitl[{self.system_id}] {m.get_type()} cmd={cmd} frame={frame} params={tuple(p)} -> result {result}",
+                flush=True,
+            )
         self._ack(m, cmd, result)
         if result == mavlink.MAV_RESULT_ACCEPTED and after is not None:
             after()
 
     def _execute(self, cmd: int, frame: int | None, p: tuple) -> tuple[int, Callable[[], None] | None]:
         """Carry out a command; returns the MAV_RESULT and an optional action to run after the ACK."""
-        A, D, T, U = (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED,
-                      mavlink.MAV_RESULT_TEMPORARILY_REJECTED, mavlink.MAV_RESULT_UNSUPPORTED)
+        A, D, T, U = (
+            mavlink.MAV_RESULT_ACCEPTED,
+            mavlink.MAV_RESULT_DENIED,
+            mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
+            mavlink.MAV_RESULT_UNSUPPORTED,
+        )
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             force = _int(p[1]) == FORCE_MAGIC
             if p[0] >= 0.5:
@@ -461,7 +551,9 @@ class SimVehicle:
             if mid not in self.intervals_s:
                 return D, None
             iv = self.intervals_s[mid]
-            return A, (lambda: self.send(self.mav.message_interval_encode(mid, -1 if math.isinf(iv) else int(iv * 1e6))))
+            return A, (
+                lambda: self.send(self.mav.message_interval_encode(mid, -1 if math.isinf(iv) else int(iv * 1e6)))
+            )
         if cmd == mavlink.MAV_CMD_DO_SET_HOME:
             if p[0] >= 0.5:
                 lat, lon = self.lat_lon
@@ -560,6 +652,7 @@ class SimVehicle:
             self.target = (float(x), float(y), max(alt_rel, 0.5))
             self.landed = False  # armed on the ground: PX4 takes off toward the target
             self.nav = Nav.HOLD
+
         return mavlink.MAV_RESULT_ACCEPTED, navigator
 
     def _move_home(self, lat: float, lon: float, alt_amsl: float) -> None:
@@ -624,7 +717,9 @@ class SimVehicle:
             # The PARAM_VALUE echo goes out first, then the link goes quiet.
             self._after_param(lambda: self._start_link_loss(float(value)))
         elif name == "SIM_BAT_STEP" and float(value) > 0:
-            self._after_param(lambda: (self.battery.step_pct(float(value)), self.params.set("SIM_BAT_STEP", 0.0, notify=False)))
+            self._after_param(
+                lambda: (self.battery.step_pct(float(value)), self.params.set("SIM_BAT_STEP", 0.0, notify=False))
+            )
         elif name.startswith("BAT1_") or name == "SIM_BAT_MIN_PCT":
             self._sync_battery_params()
         elif name == "SIM_GPS_LOSS" and int(value) and not self.landed:
@@ -688,12 +783,20 @@ class SimVehicle:
         climb, descent = float(p["MPC_Z_VEL_MAX_UP"]), float(p["MPC_Z_VEL_MAX_DN"])
         if not self.armed or self.landed:
             k.stop()
-            if self.armed and self.t_sim_s - self.armed_at_s > float(p["COM_DISARM_PRFLT"]) and float(p["COM_DISARM_PRFLT"]) > 0:
+            if (
+                self.armed
+                and self.t_sim_s - self.armed_at_s > float(p["COM_DISARM_PRFLT"])
+                and float(p["COM_DISARM_PRFLT"]) > 0
+            ):
                 if self.landed_at_s <= self.armed_at_s:
                     self.statustext(mavlink.MAV_SEVERITY_INFO, "Disarmed by auto preflight disarming")
                 self._disarm()
-            if self.armed and self.landed and self.landed_at_s > self.armed_at_s and \
-                    self.t_sim_s - self.landed_at_s > float(p["COM_DISARM_LAND"]):
+            if (
+                self.armed
+                and self.landed
+                and self.landed_at_s > self.armed_at_s
+                and self.t_sim_s - self.landed_at_s > float(p["COM_DISARM_LAND"])
+            ):
                 self._disarm()
         elif self.nav == Nav.TAKEOFF:
             tx, ty, tz = self.target
@@ -708,7 +811,13 @@ class SimVehicle:
             k.step(dt_s, k.x_m, k.y_m, -1.0, self._speed(), climb, self._land_rate(), acc)
         elif self.nav == Nav.RTL:
             self._tick_rtl(dt_s, acc, climb, descent)
-        if not self.landed and self.armed and k.z_m <= 0.0 and k.vz_m_s <= 0.0 and self.nav in (Nav.LAND, Nav.RTL, Nav.HOLD, Nav.POSCTL):
+        if (
+            not self.landed
+            and self.armed
+            and k.z_m <= 0.0
+            and k.vz_m_s <= 0.0
+            and self.nav in (Nav.LAND, Nav.RTL, Nav.HOLD, Nav.POSCTL)
+        ):
             if self.nav in (Nav.LAND, Nav.RTL) or self.target[2] <= 0:
                 k.z_m = 0.0
                 k.stop()
@@ -787,7 +896,9 @@ class SimVehicle:
     def _check_fence(self) -> None:
         p = self.params
         max_h, max_v = float(p["GF_MAX_HOR_DIST"]), float(p["GF_MAX_VER_DIST"])
-        outside = (max_v > 0 and self.kin.z_m > max_v + 0.5) or (max_h > 0 and self.kin.horizontal_distance_to(0, 0) > max_h)
+        outside = (max_v > 0 and self.kin.z_m > max_v + 0.5) or (
+            max_h > 0 and self.kin.horizontal_distance_to(0, 0) > max_h
+        )
         if not outside and self.fence.active:
             outside = not self.fence.contains(*self.lat_lon)
         if not outside:

@@ -33,8 +33,14 @@ def test_assign_json_paper(capsys):
     assert [(p["uav"], p["target"]) for p in d["pairs"]] == [("A", "gamma"), ("B", "alpha"), ("C", "beta")]
     # distances: pyproj directly; energy: P(10 m/s) * d / 10 m/s
     pw = float(propulsion_power_w(10.0, Airframe()))
-    pts = {"A": (39.984536, 116.316354), "B": (39.984501, 116.313659), "C": (39.98492, 116.314663),
-           "alpha": (39.986506, 116.314564), "beta": (39.988203, 116.316238), "gamma": (39.988461, 116.321711)}
+    pts = {
+        "A": (39.984536, 116.316354),
+        "B": (39.984501, 116.313659),
+        "C": (39.98492, 116.314663),
+        "alpha": (39.986506, 116.314564),
+        "beta": (39.988203, 116.316238),
+        "gamma": (39.988461, 116.321711),
+    }
     for p in d["pairs"]:
         a, b = pts[p["uav"]], pts[p["target"]]
         assert p["distance_m"] == pytest.approx(GEOD.inv(a[1], a[0], b[1], b[0])[2], abs=1e-6)
@@ -51,8 +57,11 @@ def test_assign_table_and_rectangular(capsys, tmp_path):
     code, out, _ = run(capsys, "assign", str(CUR), str(two), "--json")
     d = json.loads(out)
     # brute force over choosing 2 of the 3 UAVs for the 2 targets
-    D = {(u, t): GEOD.inv(*reversed(pu), *reversed(pt))[2] for u, pu in [("A", (39.984536, 116.316354)), ("B", (39.984501, 116.313659)), ("C", (39.98492, 116.314663))]
-         for t, pt in [("alpha", (39.986506, 116.314564)), ("gamma", (39.988461, 116.321711))]}
+    D = {
+        (u, t): GEOD.inv(*reversed(pu), *reversed(pt))[2]
+        for u, pu in [("A", (39.984536, 116.316354)), ("B", (39.984501, 116.313659)), ("C", (39.98492, 116.314663))]
+        for t, pt in [("alpha", (39.986506, 116.314564)), ("gamma", (39.988461, 116.321711))]
+    }
     best = min(D[(a, "alpha")] + D[(b, "gamma")] for a, b in itertools.permutations("ABC", 2))
     assert len(d["pairs"]) == 2 and d["total_distance_m"] == pytest.approx(best, abs=1e-6)
     code, out, _ = run(capsys, "assign", str(CUR), str(two))
@@ -105,7 +114,10 @@ def test_plan_json(capsys):
         h, t = home[p["uav"]], tg[p["target"]]
         assert p["distance_m"] == pytest.approx(GEOD.inv(h[1], h[0], t[1], t[0])[2], abs=1e-6)
     ids = [v.id for v in fleet.vehicles]
-    best = min(sum(GEOD.inv(home[ids[i]][1], home[ids[i]][0], tg[p[i]][1], tg[p[i]][0])[2] for i in range(3)) for p in itertools.permutations(range(3)))
+    best = min(
+        sum(GEOD.inv(home[ids[i]][1], home[ids[i]][0], tg[p[i]][1], tg[p[i]][0])[2] for i in range(3))
+        for p in itertools.permutations(range(3))
+    )
     assert d["total_distance_m"] == pytest.approx(best, abs=1e-6)
 
 

@@ -17,7 +17,13 @@ BASE = yaml.safe_load(SIM3.read_text())
 
 
 def _bowtie(d):
-    d["geofence"]["inclusion"] = [[39.9755, 116.3030], [39.9935, 116.3290], [39.9755, 116.3290], [39.9935, 116.3030], [39.9755, 116.3030]]
+    d["geofence"]["inclusion"] = [
+        [39.9755, 116.3030],
+        [39.9935, 116.3290],
+        [39.9755, 116.3290],
+        [39.9935, 116.3030],
+        [39.9755, 116.3030],
+    ]
 
 
 def _set(path, value):
@@ -26,6 +32,7 @@ def _set(path, value):
         for k in path[:-1]:
             node = node[k]
         node[path[-1]] = value
+
     return f
 
 

@@ -27,13 +27,13 @@ def _write_user(root: Path, user: str, name: str, body: str, crlf: bool = True) 
 
 BODY = (
     "39.984702,116.318417,0,492,39744.1201851852,2008-10-23,02:53:04\r\n"
-    "39.984683,116.318450,0,-777,39744.1202546296,2008-10-23,02:53:10\r\n"   # invalid altitude: kept
-    "this line is corrupt\r\n"                                               # corrupt
-    "39.98,116.31,0,492,39744.12,2008-10-23\r\n"                             # 6 fields: corrupt
-    "39.984686,116.318417,0,492,39744.1203125,2008-10-23,02:53:05\r\n"      # earlier than 02:53:10: backwards
-    "95.0,116.318417,0,492,39744.1203125,2008-10-23,02:53:20\r\n"           # impossible latitude
-    "0,0,0,492,39744.1203125,2008-10-23,02:53:21\r\n"                       # null island
-    "31.230000,121.470000,0,492,39744.1203125,2008-10-23,02:53:22\r\n"      # Shanghai: outside the Beijing box
+    "39.984683,116.318450,0,-777,39744.1202546296,2008-10-23,02:53:10\r\n"  # invalid altitude: kept
+    "this line is corrupt\r\n"  # corrupt
+    "39.98,116.31,0,492,39744.12,2008-10-23\r\n"  # 6 fields: corrupt
+    "39.984686,116.318417,0,492,39744.1203125,2008-10-23,02:53:05\r\n"  # earlier than 02:53:10: backwards
+    "95.0,116.318417,0,492,39744.1203125,2008-10-23,02:53:20\r\n"  # impossible latitude
+    "0,0,0,492,39744.1203125,2008-10-23,02:53:21\r\n"  # null island
+    "31.230000,121.470000,0,492,39744.1203125,2008-10-23,02:53:22\r\n"  # Shanghai: outside the Beijing box
     "39.984688,116.318385,0,492,39744.1203703704,2008-10-23,02:53:25\r\n"
 )
 
@@ -61,10 +61,22 @@ def test_lf_and_crlf_give_the_same_fixes(tmp_path: Path) -> None:
 
 
 def test_load_merges_files_labels_and_users(tmp_path: Path) -> None:
-    _write_user(tmp_path, "001", "b.plt", "39.99,116.30,0,10,0,2008-10-23,03:00:00\r\n39.99,116.31,0,10,0,2008-10-23,03:00:05\r\n")
-    _write_user(tmp_path, "001", "a.plt", "39.98,116.30,0,10,0,2008-10-23,02:00:00\r\n39.98,116.30,0,10,0,2008-10-23,03:00:00\r\n")
+    _write_user(
+        tmp_path,
+        "001",
+        "b.plt",
+        "39.99,116.30,0,10,0,2008-10-23,03:00:00\r\n39.99,116.31,0,10,0,2008-10-23,03:00:05\r\n",
+    )
+    _write_user(
+        tmp_path,
+        "001",
+        "a.plt",
+        "39.98,116.30,0,10,0,2008-10-23,02:00:00\r\n39.98,116.30,0,10,0,2008-10-23,03:00:00\r\n",
+    )
     _write_user(tmp_path, "002", "c.plt", "39.90,116.40,0,10,0,2008-10-24,02:00:00\r\n")
-    (tmp_path / "Data" / "001" / "labels.txt").write_text("Start Time\tEnd Time\tTransportation Mode\n2008/10/23 02:59:00\t2008/10/23 03:10:00\twalk\n")
+    (tmp_path / "Data" / "001" / "labels.txt").write_text(
+        "Start Time\tEnd Time\tTransportation Mode\n2008/10/23 02:59:00\t2008/10/23 03:10:00\twalk\n"
+    )
     traj, s = load_geolife(tmp_path)
     assert traj.ue_ids == ["001", "002"]
     sel = traj.ue_id == "001"

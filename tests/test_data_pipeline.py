@@ -106,9 +106,16 @@ def test_csv_round_trip_and_bad_rows(tmp_path: Path) -> None:
     assert not skipped and back.ue_ids == tr.ue_ids
     assert np.allclose(back.lat_deg, tr.lat_deg, atol=1e-7) and np.allclose(back.t_s, tr.t_s)
     bad = tmp_path / "bad.csv"
-    bad.write_text("ue_id,t,lat,lon\na,0,39.9,116.3\na,x,39.9,116.3\n,1,39.9,116.3\na,2,91,116.3\na,3\na,0,39.9,116.3\na,4,39.9,116.4\n")
+    bad.write_text(
+        "ue_id,t,lat,lon\na,0,39.9,116.3\na,x,39.9,116.3\n,1,39.9,116.3\na,2,91,116.3\na,3\na,0,39.9,116.3\na,4,39.9,116.4\n"
+    )
     got, skipped = read_csv(bad)
-    assert len(got) == 2 and skipped == {"not_a_number": 1, "missing_field": 2, "bad_coordinate": 1, "duplicate_time": 1}
+    assert len(got) == 2 and skipped == {
+        "not_a_number": 1,
+        "missing_field": 2,
+        "bad_coordinate": 1,
+        "duplicate_time": 1,
+    }
     hdr = tmp_path / "hdr.csv"
     hdr.write_text("id,time,x,y\n")
     with pytest.raises(InputError, match="line 1"):

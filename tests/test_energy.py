@@ -5,7 +5,14 @@ import math
 import pytest
 
 from gcs.config import Airframe
-from gcs.energy import battery_energy_j, blade_profile_power_w, flight_energy_j, hover_power_w, induced_power_w, propulsion_power_w
+from gcs.energy import (
+    battery_energy_j,
+    blade_profile_power_w,
+    flight_energy_j,
+    hover_power_w,
+    induced_power_w,
+    propulsion_power_w,
+)
 
 A = Airframe()
 

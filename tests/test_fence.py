@@ -46,7 +46,10 @@ def test_nearest_allowed_keeps_the_margin():
 
 
 _FRAME = LocalFrame(39.9845, 116.316)
-_FENCES = {True: Fence(SQUARE, (HOLE,), margin_m=5.0, frame=_FRAME), False: Fence(SQUARE, (), margin_m=5.0, frame=_FRAME)}
+_FENCES = {
+    True: Fence(SQUARE, (HOLE,), margin_m=5.0, frame=_FRAME),
+    False: Fence(SQUARE, (), margin_m=5.0, frame=_FRAME),
+}
 
 
 @settings(max_examples=60, deadline=None)

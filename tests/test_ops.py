@@ -12,8 +12,8 @@ import time
 
 import pytest
 import yaml
-
 from faults.harness import SimThread, loopback_fleet_dict, write_fleet
+
 from gcs.cli import main
 from gcs.errors import InputError
 from gcs.ops import select
@@ -77,7 +77,9 @@ def faulty(tmp_path_factory):
     """uav1 healthy, uav2 battery 45 %, uav3 never armable, uav4 configured but not there at all."""
     d = loopback_fleet_dict(4)
     path, fleet = write_fleet(tmp_path_factory.mktemp("ops"), d)
-    sim = SimThread(fleet, sim_params=[{}, {"SIM_BAT_STEP": 55.0}, {"SIM_NO_ARM": 1}, {}], only=["uav1", "uav2", "uav3"])
+    sim = SimThread(
+        fleet, sim_params=[{}, {"SIM_BAT_STEP": 55.0}, {"SIM_NO_ARM": 1}, {}], only=["uav1", "uav2", "uav3"]
+    )
     with sim:
         yield path, fleet, sim
 
@@ -85,14 +87,18 @@ def faulty(tmp_path_factory):
 def test_preflight_table_and_exit_code(faulty, capsys):
     path, fleet, sim = faulty
     t0 = time.monotonic()
-    rc, out, err = run(capsys, "ops", "preflight", "--fleet", str(path), "--json", "--connect-timeout", "3", "--wait", "6")
+    rc, out, err = run(
+        capsys, "ops", "preflight", "--fleet", str(path), "--json", "--connect-timeout", "3", "--wait", "6"
+    )
     took = time.monotonic() - t0
     assert rc == 1
     rep = json.loads(out)
     by = {v["id"]: {c["name"]: c for c in v["checks"]} for v in rep["vehicles"]}
     assert rep["ok"] is False and [v["id"] for v in rep["vehicles"]] == ["uav1", "uav2", "uav3", "uav4"]
     # no fence uploaded yet: every reachable vehicle fails the fence check, with the fix in the message
-    assert all(by[v]["fence"]["ok"] is False and "gcs ops fence" in by[v]["fence"]["detail"] for v in ("uav1", "uav2", "uav3"))
+    assert all(
+        by[v]["fence"]["ok"] is False and "gcs ops fence" in by[v]["fence"]["detail"] for v in ("uav1", "uav2", "uav3")
+    )
     assert by["uav2"]["battery"]["ok"] is False and "45% < min_start_pct 60%" in by["uav2"]["battery"]["detail"]
     assert by["uav3"]["armable"]["ok"] is False and by["uav3"]["battery"]["ok"] is True
     assert by["uav4"]["connection"]["ok"] is False and by["uav4"]["battery"]["ok"] is None
@@ -105,7 +111,7 @@ def test_preflight_table_and_exit_code(faulty, capsys):
     # simulator side: the stored inclusion polygon is the fleet file's ring (open, int32 1e-7 encoding)
     want = [tuple(p) for p in fleet.geofence.inclusion[:-1]]
     for sid in (1, 2, 3):
-        items = sim.do(lambda s: [(i.command, i.lat_deg, i.lon_deg) for i in s.vehicle(sid).fence.items])
+        items = sim.do(lambda s, sid=sid: [(i.command, i.lat_deg, i.lon_deg) for i in s.vehicle(sid).fence.items])
         assert [c for c, _, _ in items] == [POLY_IN] * len(want)
         assert [(round(a, 6), round(b, 6)) for _, a, b in items] == [(round(a, 6), round(b, 6)) for a, b in want]
 
@@ -151,7 +157,9 @@ def test_actions_reach_only_the_chosen_vehicles(faulty, capsys):
     assert st["uav1"]["armed"] and st["uav1"]["in_air"] and st["uav1"]["rel_alt_m"] > 4.0 and st["uav1"]["link_ok"]
     assert st["uav2"]["battery_pct"] == pytest.approx(45.0, abs=1.0) and not st["uav2"]["armed"]
     true_lat, true_lon = sim.do(lambda s: s.vehicle(1).lat_lon)
-    assert st["uav1"]["lat"] == pytest.approx(true_lat, abs=2e-6) and st["uav1"]["lon"] == pytest.approx(true_lon, abs=2e-6)
+    assert st["uav1"]["lat"] == pytest.approx(true_lat, abs=2e-6) and st["uav1"]["lon"] == pytest.approx(
+        true_lon, abs=2e-6
+    )
 
     rc, out, _ = run(capsys, "ops", "hold", "--fleet", str(path), "--only", "uav1")  # no --yes needed: hold never moves
     assert rc == 0 and "1/1 acknowledged" in out
@@ -175,8 +183,9 @@ def test_rejected_command_is_reported_per_vehicle(tmp_path, capsys):
         assert rc == 1
         assert rows["uav1"]["ok"] is True
         assert rows["uav2"]["ok"] is False and rows["uav2"]["result"] in ("COMMAND_DENIED", "DENIED")
-        assert sim.do(lambda s: [c.result for c in s.vehicle(2).commands if c.command == MAV_CMD_SET_MODE]) and \
-            all(r == 2 for r in sim.do(lambda s: [c.result for c in s.vehicle(2).commands if c.command == MAV_CMD_SET_MODE]))
+        assert sim.do(lambda s: [c.result for c in s.vehicle(2).commands if c.command == MAV_CMD_SET_MODE]) and all(
+            r == 2 for r in sim.do(lambda s: [c.result for c in s.vehicle(2).commands if c.command == MAV_CMD_SET_MODE])
+        )
 
 
 def test_every_subcommand_has_help_with_examples(capsys):
@@ -196,6 +205,7 @@ def test_dialect_command_path_over_real_mavlink(tmp_path):
 
     path, fleet = write_fleet(tmp_path, loopback_fleet_dict(1))
     with SimThread(fleet) as sim:
+
         async def go():
             s = await ops.open_session(fleet, list(fleet.vehicles))
             try:
@@ -207,7 +217,11 @@ def test_dialect_command_path_over_real_mavlink(tmp_path):
                 await s.close()
 
         rtl, bad = asyncio.run(go())
-        rx = sim.do(lambda s: [(c.msg_type, c.command, c.params[:3], c.result) for c in s.vehicle(1).commands if c.command == 176])
+        rx = sim.do(
+            lambda s: [
+                (c.msg_type, c.command, c.params[:3], c.result) for c in s.vehicle(1).commands if c.command == 176
+            ]
+        )
     assert rtl.ok and rtl.result == "ACCEPTED" and rtl.mav_result == 0
     assert not bad.ok and bad.mav_result == 1  # AUTO with an unknown sub-mode: TEMPORARILY_REJECTED, reported as such
     assert rx[0] == ("COMMAND_LONG", 176, (1.0, 4.0, 5.0), 0)  # what the vehicle received: PX4 AUTO.RTL

@@ -24,11 +24,25 @@ def test_arducopter_mode_numbers_match_pymavlink():
     for name, num in mavutil.mode_mapping_acm.items():
         if name in dialect.COPTER_MODES:
             assert dialect.COPTER_MODES[name] == num, name
-    assert (dialect.COPTER_MODES["GUIDED"], dialect.COPTER_MODES["LOITER"], dialect.COPTER_MODES["RTL"], dialect.COPTER_MODES["LAND"]) == (4, 5, 6, 9)
+    assert (
+        dialect.COPTER_MODES["GUIDED"],
+        dialect.COPTER_MODES["LOITER"],
+        dialect.COPTER_MODES["RTL"],
+        dialect.COPTER_MODES["LAND"],
+    ) == (4, 5, 6, 9)
 
 
-@pytest.mark.parametrize("main, sub, want", [("AUTO", "LOITER", "LOITER"), ("AUTO", "RTL", "RTL"), ("AUTO", "LAND", "LAND"),
-                                             ("AUTO", "TAKEOFF", "TAKEOFF"), ("AUTO", "MISSION", "MISSION"), ("POSCTL", None, "POSCTL")])
+@pytest.mark.parametrize(
+    "main, sub, want",
+    [
+        ("AUTO", "LOITER", "LOITER"),
+        ("AUTO", "RTL", "RTL"),
+        ("AUTO", "LAND", "LAND"),
+        ("AUTO", "TAKEOFF", "TAKEOFF"),
+        ("AUTO", "MISSION", "MISSION"),
+        ("POSCTL", None, "POSCTL"),
+    ],
+)
 def test_px4_custom_mode_decoded_by_pymavlink(main, sub, want):
     cm = dialect.px4_custom_mode(main, sub)
     # mavutil.interpret_px4_mode is pymavlink's independent decoder of PX4's main<<16 | sub<<24 encoding

@@ -32,8 +32,12 @@ CUR = read_points_csv(ROOT / "examples" / "paper_current.csv")
 PRED = read_points_csv(ROOT / "examples" / "paper_predicted.csv")
 
 TABLE_I = {
-    "A": (39.984536, 116.316354), "B": (39.984501, 116.313659), "C": (39.98492, 116.314663),
-    "alpha": (39.986506, 116.314564), "beta": (39.988203, 116.316238), "gamma": (39.988461, 116.321711),
+    "A": (39.984536, 116.316354),
+    "B": (39.984501, 116.313659),
+    "C": (39.98492, 116.314663),
+    "alpha": (39.986506, 116.314564),
+    "beta": (39.988203, 116.316238),
+    "gamma": (39.988461, 116.321711),
 }
 # rows A, B, C; columns alpha, beta, gamma (metres)
 TABLE_II = np.array([[267, 408, 631], [236, 467, 851], [117, 389, 718]], dtype=float)
@@ -43,7 +47,12 @@ KM_CHOICE = (2, 0, 1)  # A->gamma, B->alpha, C->beta (Table III)
 
 
 def matrix(geod):
-    return np.array([[geod.inv(CUR.latlon[i, 1], CUR.latlon[i, 0], PRED.latlon[j, 1], PRED.latlon[j, 0])[2] for j in range(3)] for i in range(3)])
+    return np.array(
+        [
+            [geod.inv(CUR.latlon[i, 1], CUR.latlon[i, 0], PRED.latlon[j, 1], PRED.latlon[j, 0])[2] for j in range(3)]
+            for i in range(3)
+        ]
+    )
 
 
 WGS84 = matrix(Geod(ellps="WGS84"))

@@ -100,7 +100,9 @@ def test_no_target_outside_the_fence(seed, cx, cy):
 
 def test_fence_move_is_noted():
     f = fleet(coverage_radius_m=100.0)
-    ue = hotspots([(0.0, 2500.0), (0.0, 0.0), (300.0, 0.0)], [20, 20, 20], 10.0)  # first hotspot is ~1.5 km north of the fence
+    ue = hotspots(
+        [(0.0, 2500.0), (0.0, 0.0), (300.0, 0.0)], [20, 20, 20], 10.0
+    )  # first hotspot is ~1.5 km north of the fence
     plan = plan_period(ue, uavs(f), f)
     assert any("outside the geofence: moved" in n for n in plan.notes)
     assert all(f.geofence.fence().contains(t.lat, t.lon) for t in plan.targets)
@@ -126,7 +128,12 @@ def test_battery_excludes_only_the_far_target():
     ue = hotspots([home, home + (0.0, 900.0), home + (0.0, -900.0)], [10, 10, 10], 5.0)
     # by hand, 36 %: near target (<100 m) needs 25 + 9.36 + ~0.5 %; a 900 m target needs 25 + 9.36 + 2 * 900 m * 12.6 J/m = 29.6 % more... over 36 %
     plan = plan_period(ue, uavs(f, (36.0, 100.0, 100.0)), f)
-    near = min(range(3), key=lambda j: geodesic((f.vehicles[0].home.lat, f.vehicles[0].home.lon), (plan.targets[j].lat, plan.targets[j].lon)))
+    near = min(
+        range(3),
+        key=lambda j: geodesic(
+            (f.vehicles[0].home.lat, f.vehicles[0].home.lon), (plan.targets[j].lat, plan.targets[j].lon)
+        ),
+    )
     pair = {p.uav: p.target for p in plan.pairs}
     assert pair["uav1"] == near
     assert any(n.startswith("uav1: battery excludes target(s)") for n in plan.notes)
@@ -189,6 +196,7 @@ def test_leg_across_an_exclusion_zone_is_excluded():
     j_north = min(range(3), key=lambda j: abs(plan.targets[j].lat - 39.9900))
     # independent check in degree space (shapely, no projection): uav1's straight leg north hits the wall, uav2's does not
     from shapely.geometry import LineString, Polygon
+
     zone = Polygon([(lo, la) for la, lo in wall])
     t = plan.targets[j_north]
     homes = {v.id: (v.home.lon, v.home.lat) for v in f.vehicles}
@@ -204,8 +212,14 @@ def test_battery_check_by_hand():
     from gcs.plan.feasibility import battery_check
 
     a = Airframe()  # 150 Wh = 540 kJ; P(0) = 79.856 + 88.628 = 168.484 W; P(10 m/s) = 125.99 W -> 12.599 J/m
-    chk = battery_check([50.0, 40.0], [[1000.0, 3000.0], [1000.0, 3000.0]], [[1000.0, 3000.0], [1000.0, 3000.0]], [a, a], 300.0, 25.0)
-    per_m = (79.8563 * (1 + 3 * 100 / 14400) + 88.6279 * ((1 + 10**4 / (4 * 4.03**4)) ** 0.5 - 100 / (2 * 4.03**2)) ** 0.5 + 0.5 * 0.6 * 1.225 * 0.05 * 0.503 * 1000) / 10.0
+    chk = battery_check(
+        [50.0, 40.0], [[1000.0, 3000.0], [1000.0, 3000.0]], [[1000.0, 3000.0], [1000.0, 3000.0]], [a, a], 300.0, 25.0
+    )
+    per_m = (
+        79.8563 * (1 + 3 * 100 / 14400)
+        + 88.6279 * ((1 + 10**4 / (4 * 4.03**4)) ** 0.5 - 100 / (2 * 4.03**2)) ** 0.5
+        + 0.5 * 0.6 * 1.225 * 0.05 * 0.503 * 1000
+    ) / 10.0
     need = [2 * 1000 * per_m + 168.484 * 300 + 0.25 * 540e3, 2 * 3000 * per_m + 168.484 * 300 + 0.25 * 540e3]
     assert chk.need_j[0] == pytest.approx(need, rel=1e-4)
     assert chk.have_j.tolist() == pytest.approx([270e3, 216e3])
@@ -270,6 +284,10 @@ def test_plan_invariants(seed, n_ues, battery):
     us = {u.id: u for u in uavs(f, tuple(battery))}
     for p in plan.pairs:
         u, t = us[p.uav], plan.targets[p.target]
-        need = float(flight_energy_j(geodesic((u.lat, u.lon), (t.lat, t.lon)) + geodesic((t.lat, t.lon), (u.home_lat, u.home_lon)), a))
+        need = float(
+            flight_energy_j(
+                geodesic((u.lat, u.lon), (t.lat, t.lon)) + geodesic((t.lat, t.lon), (u.home_lat, u.home_lon)), a
+            )
+        )
         need += hover_power_w(a) * f.period_s + 0.25 * battery_energy_j(a)
         assert need <= u.battery_pct / 100 * battery_energy_j(a) + 1e-6

@@ -81,7 +81,9 @@ def test_capacity_caps_served():
 
 def brute_served(ue, ctr, r, cap):
     """Most UEs servable: every UE picks none or one UAV-BS in range, no UAV-BS over capacity."""
-    opts = [[-1] + [k for k in range(len(ctr)) if np.hypot(*(ue[i] - ctr[k])) <= r * (1 + 1e-9)] for i in range(len(ue))]
+    opts = [
+        [-1] + [k for k in range(len(ctr)) if np.hypot(*(ue[i] - ctr[k])) <= r * (1 + 1e-9)] for i in range(len(ue))
+    ]
     best = 0
     for choice in itertools.product(*opts):
         c = np.array(choice)

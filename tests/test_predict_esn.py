@@ -9,7 +9,7 @@ import pytest
 from sklearn.linear_model import Ridge
 
 from gcs.predict.esn import EchoStateNetwork
-from gcs.predict.kinematics import scale_m, to_body, cv_body
+from gcs.predict.kinematics import cv_body, scale_m, to_body
 from gcs.predict.streaming import StreamingPredictor
 
 
@@ -18,7 +18,7 @@ def _walks(n: int, H: int = 40, F: int = 10, seed: int = 0) -> tuple[np.ndarray,
     speed = rng.uniform(0.5, 15.0, n)[:, None, None]
     steps = speed * (np.array([1.0, 0.0]) + 0.3 * rng.standard_normal((n, H + F - 1, 2)))
     path = np.concatenate([np.zeros((n, 1, 2)), np.cumsum(steps, axis=1)], axis=1)
-    path = path - path[:, H - 1:H]
+    path = path - path[:, H - 1 : H]
     return path[:, :H], path[:, H:]
 
 
@@ -35,8 +35,14 @@ def _naive_final_state(m: EchoStateNetwork, xs: np.ndarray) -> np.ndarray:
         sp = math.hypot(*v)
         h = v / sp if sp > 1e-9 else np.array([1.0, 0.0])
         S = max(s, 0.05)
-        u = np.array([max(-5, min(5, (d[0] * h[0] + d[1] * h[1]) / S)), max(-5, min(5, (-d[0] * h[1] + d[1] * h[0]) / S)),
-                      0.5 * math.log(S / m.step_s), sp / S])
+        u = np.array(
+            [
+                max(-5, min(5, (d[0] * h[0] + d[1] * h[1]) / S)),
+                max(-5, min(5, (-d[0] * h[1] + d[1] * h[0]) / S)),
+                0.5 * math.log(S / m.step_s),
+                sp / S,
+            ]
+        )
         v = (1 - m.ema_beta) * v + m.ema_beta * d
         s = (1 - m.ema_beta) * s + m.ema_beta * math.hypot(*d)
         x = (1 - m.leak_rate) * x + m.leak_rate * np.tanh(m.W_in_ @ u + m.b_ + W @ x)
@@ -152,6 +158,7 @@ def test_reservoir_and_readout_agree_with_reservoirpy() -> None:
     """An independent ESN implementation given the same weights and inputs gives the same states and readout."""
     rpy = pytest.importorskip("reservoirpy", reason="reservoirpy (bench extra) not installed")
     from reservoirpy.nodes import Reservoir
+
     from gcs.predict.kinematics import encode_sequence
 
     X, Y = _walks(8)

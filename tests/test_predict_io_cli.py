@@ -82,16 +82,24 @@ def test_bad_model_files(tmp_path: Path) -> None:
 def test_cli_train_eval_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     model = tmp_path / "esn.npz"
     data = "synthetic:8:0.5:3"
-    assert main(["predict", "train", "--data", data, "--reservoir", "20", "--stride", "40", "--out", str(model), "--json"]) == 0
+    assert (
+        main(["predict", "train", "--data", data, "--reservoir", "20", "--stride", "40", "--out", str(model), "--json"])
+        == 0
+    )
     out = json.loads(capsys.readouterr().out)
-    assert out["model"] == "esn" and len(out["test_users"]) == 2 and not set(out["test_users"]) & set(out["train_users"])
+    assert (
+        out["model"] == "esn" and len(out["test_users"]) == 2 and not set(out["test_users"]) & set(out["train_users"])
+    )
     assert main(["predict", "eval", "--model", str(model), "--data", data, "--stride", "40", "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
     assert set(res["models"]) == {"last", "cv", "cv30", "kalman", "esn"}
     assert res["users"] == sorted(out["test_users"])  # held-out users by default
     for m in res["models"].values():
         assert {"ade_m", "fde_m", "rmse_deg", "rmse_m", "by_horizon", "by_speed"} <= set(m)
-    assert main(["predict", "plot", "--model", str(model), "--data", data, "--stride", "40", "--out-dir", str(tmp_path)]) == 0
+    assert (
+        main(["predict", "plot", "--model", str(model), "--data", data, "--stride", "40", "--out-dir", str(tmp_path)])
+        == 0
+    )
     assert (tmp_path / "lonlat.png").stat().st_size > 1000 and (tmp_path / "track.png").is_file()
 
 

@@ -38,8 +38,13 @@ SITL_MAIN = (
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("fly", help="controller tick latency for 3/10/50 vehicles against the built-in SITL",
-                       description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "fly",
+        help="controller tick latency for 3/10/50 vehicles against the built-in SITL",
+        description=__doc__,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--sizes", default="3,10,50", help="comma-separated fleet sizes (default 3,10,50)")
     p.add_argument("--periods", type=int, default=3, help="periods per size (default 3)")
     p.add_argument("--time-scale", type=float, default=5.0, help="simulated seconds per wall second (default 5)")
@@ -58,15 +63,24 @@ def _one(n: int, periods: int, scale: float, workdir: Path) -> dict:
     path = workdir / f"fleet-{n}.yaml"
     path.write_text(yaml.safe_dump(data))
     fleet = parse_fleet(data)
-    sim = subprocess.Popen([sys.executable, "-c", SITL_MAIN, str(path), str(scale)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    sim = subprocess.Popen(
+        [sys.executable, "-c", SITL_MAIN, str(path), str(scale)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     try:
         time.sleep(1.0)
         log = FlightLog(workdir / f"flight-{n}.jsonl")
 
         async def go():
             from concurrent.futures import ThreadPoolExecutor
+
             asyncio.get_running_loop().set_default_executor(ThreadPoolExecutor(default_executor_threads(n)))
-            ctl = Controller(fleet, demo_feed(fleet, periods, scale), LiveFleet(fleet, log), log, RunOptions(periods=periods, handle_signals=False))
+            ctl = Controller(
+                fleet,
+                demo_feed(fleet, periods, scale),
+                LiveFleet(fleet, log),
+                log,
+                RunOptions(periods=periods, handle_signals=False),
+            )
             return await ctl.run()
 
         t0 = time.monotonic()
@@ -85,13 +99,17 @@ def _one(n: int, periods: int, scale: float, workdir: Path) -> dict:
     lat = s.tick_latency_s
     plan = s.plan_time_s[1:] if len(s.plan_time_s) > 1 else s.plan_time_s  # periods with a boundary fix
     return {
-        "vehicles": n, "ready": sum(1 for v in pre.values() if v.get("ok")), "periods": sum(1 for r in recs if r["type"] == "plan") - 1,
+        "vehicles": n,
+        "ready": sum(1 for v in pre.values() if v.get("ok")),
+        "periods": sum(1 for r in recs if r["type"] == "plan") - 1,
         "not_ready": {k: v.get("note") for k, v in pre.items() if not v.get("ok")},
         "tick_latency_ms_median": 1e3 * statistics.median(lat) if lat else None,
         "tick_latency_ms_max": 1e3 * max(lat) if lat else None,
         "plan_ms_median": 1e3 * statistics.median(plan) if plan else None,
-        "commands": len(cmds), "accepted": sum(1 for r in cmds if r["ok"]),
-        "ack_ms_median": statistics.median(ack) if ack else None, "ack_ms_max": max(ack) if ack else None,
+        "commands": len(cmds),
+        "accepted": sum(1 for r in cmds if r["ok"]),
+        "ack_ms_median": statistics.median(ack) if ack else None,
+        "ack_ms_max": max(ack) if ack else None,
         "wall_s": wall,
     }
 
@@ -119,9 +137,15 @@ def main(args: argparse.Namespace) -> int:
     def f(x):
         return "-" if x is None else f"{x:.1f}"
 
-    print(f"{'vehicles':>8} {'ready':>5} {'periods':>7} {'tick ms (med/max)':>18} {'plan alone ms':>14} {'ACK ms (med/max)':>17} {'accepted':>9}")
+    print(
+        f"{'vehicles':>8} {'ready':>5} {'periods':>7} {'tick ms (med/max)':>18} {'plan alone ms':>14} {'ACK ms (med/max)':>17} {'accepted':>9}"
+    )
     for r in rows:
-        print(f"{r['vehicles']:>8} {r['ready']:>5} {r['periods']:>7} {f(r['tick_latency_ms_median']) + '/' + f(r['tick_latency_ms_max']):>18} "
-              f"{f(r['plan_ms_median']):>14} {f(r['ack_ms_median']) + '/' + f(r['ack_ms_max']):>17} {str(r['accepted']) + '/' + str(r['commands']):>9}")
-    print("tick = the fix that closes a period arrives -> last COMMAND_ACK of the period in (prediction, planning, gates, all vehicles' round trips)")
+        print(
+            f"{r['vehicles']:>8} {r['ready']:>5} {r['periods']:>7} {f(r['tick_latency_ms_median']) + '/' + f(r['tick_latency_ms_max']):>18} "
+            f"{f(r['plan_ms_median']):>14} {f(r['ack_ms_median']) + '/' + f(r['ack_ms_max']):>17} {str(r['accepted']) + '/' + str(r['commands']):>9}"
+        )
+    print(
+        "tick = the fix that closes a period arrives -> last COMMAND_ACK of the period in (prediction, planning, gates, all vehicles' round trips)"
+    )
     return 0

@@ -14,7 +14,7 @@ import argparse
 import json
 import sys
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 from tqdm import tqdm
@@ -49,7 +49,9 @@ def crowd(n_ues: int, seed: int) -> np.ndarray:
     centres = rng.uniform(-0.8 * HALF_SIDE_M, 0.8 * HALF_SIDE_M, (k, 2))
     n_hot = int(0.8 * n_ues)
     lab = rng.choice(k, n_hot, p=rng.dirichlet(np.ones(k)))
-    return np.vstack([centres[lab] + rng.normal(0, 150.0, (n_hot, 2)), rng.uniform(-HALF_SIDE_M, HALF_SIDE_M, (n_ues - n_hot, 2))])
+    return np.vstack(
+        [centres[lab] + rng.normal(0, 150.0, (n_hot, 2)), rng.uniform(-HALF_SIDE_M, HALF_SIDE_M, (n_ues - n_hot, 2))]
+    )
 
 
 def fleet_for(n_uavs: int):
@@ -60,9 +62,20 @@ def fleet_for(n_uavs: int):
     rng = np.random.default_rng(7)
     homes = frame.points_latlon(rng.uniform(-HALF_SIDE_M, HALF_SIDE_M, (n_uavs, 2)))
     data = {
-        "name": f"bench-{n_uavs}", "altitude_m": 30.0, "period_s": 300.0, "sample_interval_s": 3.0, "sample_window_s": 900.0,
-        "vehicles": [{"id": f"u{i}", "system_id": i + 1, "connection": f"udpin://127.0.0.1:{20000 + i}", "home": {"lat": float(la), "lon": float(lo)}}
-                     for i, (la, lo) in enumerate(homes)],
+        "name": f"bench-{n_uavs}",
+        "altitude_m": 30.0,
+        "period_s": 300.0,
+        "sample_interval_s": 3.0,
+        "sample_window_s": 900.0,
+        "vehicles": [
+            {
+                "id": f"u{i}",
+                "system_id": i + 1,
+                "connection": f"udpin://127.0.0.1:{20000 + i}",
+                "home": {"lat": float(la), "lon": float(lo)},
+            }
+            for i, (la, lo) in enumerate(homes)
+        ],
         "geofence": {"inclusion": [tuple(p) for p in ring]},
         "placement": {"coverage_radius_m": RADIUS_M, "bandwidth_hz": 20e6, "min_rate_hz": 20e6 / CAPACITY},
     }
@@ -116,16 +129,30 @@ def bench_pipeline(n_ues: int, n_uavs: int, repeat: int, seed: int) -> dict:
     uavs = [UavState(v.id, v.home.lat, v.home.lon, v.home.lat, v.home.lon, 100.0) for v in fleet.vehicles]
     t_pp, plan = best_time(lambda: plan_period(ue_ll, uavs, fleet), repeat)
     return {
-        "n_ues": n_ues, "n_uavs": n_uavs,
-        "cluster_s": t_cl, "place_exact_s": t_ex, "place_approx_s": t_ap, "place_centroid_s": t_ce,
-        "coverage_s": t_sv, "assign_km_s": t_km, "assign_greedy_s": t_gr, "plan_period_s": t_pp,
-        "served_exact": int(ex.served_.sum()), "served_approx": int(ap.served_.sum()), "served_centroid": int(ce.served_.sum()),
+        "n_ues": n_ues,
+        "n_uavs": n_uavs,
+        "cluster_s": t_cl,
+        "place_exact_s": t_ex,
+        "place_approx_s": t_ap,
+        "place_centroid_s": t_ce,
+        "coverage_s": t_sv,
+        "assign_km_s": t_km,
+        "assign_greedy_s": t_gr,
+        "plan_period_s": t_pp,
+        "served_exact": int(ex.served_.sum()),
+        "served_approx": int(ap.served_.sum()),
+        "served_centroid": int(ce.served_.sum()),
         "exact_clusters_fell_back": ex.methods_.count("approx"),
-        "place_exact_uncapped_s": t_un, "covered_exact_uncapped": int(un.covered_.sum()), "covered_approx": int(ap.covered_.sum()),
-        "covered_centroid": int(ce.covered_.sum()), "uncapped_fell_back": un.methods_.count("approx"),
-        "fleet_coverage_ratio": float(np.mean(serving >= 0)), "fleet_coverage_ratio_centroid": float(np.mean(serving_ce >= 0)),
+        "place_exact_uncapped_s": t_un,
+        "covered_exact_uncapped": int(un.covered_.sum()),
+        "covered_approx": int(ap.covered_.sum()),
+        "covered_centroid": int(ce.covered_.sum()),
+        "uncapped_fell_back": un.methods_.count("approx"),
+        "fleet_coverage_ratio": float(np.mean(serving >= 0)),
+        "fleet_coverage_ratio_centroid": float(np.mean(serving_ce >= 0)),
         "plan_coverage_ratio": plan.coverage_ratio,
-        "km_distance_m": km.total_cost, "greedy_distance_m": gr,
+        "km_distance_m": km.total_cost,
+        "greedy_distance_m": gr,
     }
 
 
@@ -161,28 +188,53 @@ def run(args: argparse.Namespace) -> int:
     sizes = args.assign_sizes or ([3, 10, 50, 200, 500] if args.quick else [3, 10, 50, 200, 500, 1000, 2000])
     repeat = max(1, args.repeat)
     grid = [(N, n) for N in ues for n in ns]
-    pipeline = [bench_pipeline(N, n, repeat, args.seed) for N, n in tqdm(grid, desc="pipeline", file=sys.stderr, leave=False)]
-    assign = [bench_assignment(n, repeat, args.seed) for n in tqdm(sizes, desc="assignment", file=sys.stderr, leave=False)]
+    pipeline = [
+        bench_pipeline(N, n, repeat, args.seed) for N, n in tqdm(grid, desc="pipeline", file=sys.stderr, leave=False)
+    ]
+    assign = [
+        bench_assignment(n, repeat, args.seed) for n in tqdm(sizes, desc="assignment", file=sys.stderr, leave=False)
+    ]
     if args.json:
-        print(json.dumps({"pipeline": pipeline, "assignment": assign, "repeat": repeat, "radius_m": RADIUS_M, "capacity": CAPACITY}, indent=2))
+        print(
+            json.dumps(
+                {
+                    "pipeline": pipeline,
+                    "assignment": assign,
+                    "repeat": repeat,
+                    "radius_m": RADIUS_M,
+                    "capacity": CAPACITY,
+                },
+                indent=2,
+            )
+        )
         return 0
     print(f"planning stages, seconds (best of {repeat}); served = UEs within 150 m, <= 40 per UAV-BS")
-    print(f"{'N':>7} {'n':>4} | {'kmeans':>7} | {'exact':>7} {'approx':>7} {'centr':>7} | {'cover':>6} | {'KM':>7} {'greedy':>7} | {'plan':>7} | "
-          f"{'srv ex':>6} {'srv ap':>6} {'srv ce':>6} | {'KM m':>8} {'greedy m':>8}")
+    print(
+        f"{'N':>7} {'n':>4} | {'kmeans':>7} | {'exact':>7} {'approx':>7} {'centr':>7} | {'cover':>6} | {'KM':>7} {'greedy':>7} | {'plan':>7} | "
+        f"{'srv ex':>6} {'srv ap':>6} {'srv ce':>6} | {'KM m':>8} {'greedy m':>8}"
+    )
     for r in pipeline:
-        print(f"{r['n_ues']:>7} {r['n_uavs']:>4} | {r['cluster_s']:>7.3f} | {r['place_exact_s']:>7.3f} {r['place_approx_s']:>7.3f} {r['place_centroid_s']:>7.3f} | "
-              f"{r['coverage_s']:>6.3f} | {r['assign_km_s']:>7.4f} {r['assign_greedy_s']:>7.4f} | {r['plan_period_s']:>7.3f} | "
-              f"{r['served_exact']:>6} {r['served_approx']:>6} {r['served_centroid']:>6} | {r['km_distance_m']:>8.0f} {r['greedy_distance_m']:>8.0f}")
+        print(
+            f"{r['n_ues']:>7} {r['n_uavs']:>4} | {r['cluster_s']:>7.3f} | {r['place_exact_s']:>7.3f} {r['place_approx_s']:>7.3f} {r['place_centroid_s']:>7.3f} | "
+            f"{r['coverage_s']:>6.3f} | {r['assign_km_s']:>7.4f} {r['assign_greedy_s']:>7.4f} | {r['plan_period_s']:>7.3f} | "
+            f"{r['served_exact']:>6} {r['served_approx']:>6} {r['served_centroid']:>6} | {r['km_distance_m']:>8.0f} {r['greedy_distance_m']:>8.0f}"
+        )
     print()
     print("placement quality: UEs inside the disks (no capacity cap) and fleet coverage (capped, max-flow)")
-    print(f"{'N':>7} {'n':>4} | {'exact':>7} {'approx':>7} {'gap %':>6} {'centr':>7} | {'exact s':>7} {'fallbk':>6} | {'cov ex':>6} {'cov ce':>6}")
+    print(
+        f"{'N':>7} {'n':>4} | {'exact':>7} {'approx':>7} {'gap %':>6} {'centr':>7} | {'exact s':>7} {'fallbk':>6} | {'cov ex':>6} {'cov ce':>6}"
+    )
     for r in pipeline:
         gap = 100.0 * (r["covered_exact_uncapped"] - r["covered_approx"]) / max(r["covered_exact_uncapped"], 1)
-        print(f"{r['n_ues']:>7} {r['n_uavs']:>4} | {r['covered_exact_uncapped']:>7} {r['covered_approx']:>7} {gap:>6.2f} {r['covered_centroid']:>7} | "
-              f"{r['place_exact_uncapped_s']:>7.3f} {r['uncapped_fell_back']:>6} | {r['fleet_coverage_ratio']:>6.3f} {r['fleet_coverage_ratio_centroid']:>6.3f}")
+        print(
+            f"{r['n_ues']:>7} {r['n_uavs']:>4} | {r['covered_exact_uncapped']:>7} {r['covered_approx']:>7} {gap:>6.2f} {r['covered_centroid']:>7} | "
+            f"{r['place_exact_uncapped_s']:>7.3f} {r['uncapped_fell_back']:>6} | {r['fleet_coverage_ratio']:>6.3f} {r['fleet_coverage_ratio_centroid']:>6.3f}"
+        )
     print()
     print("assignment alone (random n x n, 3 km square): Kuhn-Munkres vs greedy nearest pair")
     print(f"{'n':>5} | {'KM s':>8} {'greedy s':>8} | {'KM m':>10} {'greedy m':>10} {'greedy/KM':>9}")
     for r in assign:
-        print(f"{r['n']:>5} | {r['km_s']:>8.4f} {r['greedy_s']:>8.4f} | {r['km_distance_m']:>10.0f} {r['greedy_distance_m']:>10.0f} {r['greedy_distance_m'] / max(r['km_distance_m'], 1e-9):>9.3f}")
+        print(
+            f"{r['n']:>5} | {r['km_s']:>8.4f} {r['greedy_s']:>8.4f} | {r['km_distance_m']:>10.0f} {r['greedy_distance_m']:>10.0f} {r['greedy_distance_m'] / max(r['km_distance_m'], 1e-9):>9.3f}"
+        )
     return 0

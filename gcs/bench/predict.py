@@ -42,8 +42,14 @@ def _reservoirpy_side(m, Xtr, Ytr, Xte, Yte, workers: int) -> dict[str, Any]:
 
     def states(X):
         U, _, _, kin = encode_sequence(np.diff(X, axis=1), m.step_s, m.ema_beta, m.normalise)
-        res = Reservoir(units=m.n_reservoir, lr=m._leak.astype(float), W=m.W_.astype(float), Win=m.W_in_, bias=m.b_,
-                        input_dim=U.shape[2])
+        res = Reservoir(
+            units=m.n_reservoir,
+            lr=m._leak.astype(float),
+            W=m.W_.astype(float),
+            Win=m.W_in_,
+            bias=m.b_,
+            input_dim=U.shape[2],
+        )
         out = res.run(U, workers=workers)  # (n, T, N_x): reservoirpy runs one series at a time
         return np.asarray(out)[:, -1, :], U[:, -1], kin
 
@@ -91,8 +97,12 @@ def _streaming(model, n_ues: int, warm_steps: int, reps: int, seed: int) -> dict
         xy = xy + vel + rng.normal(0, 1.0, xy.shape)
         ups.append(_timed(sp.update, ids, xy)[1])
         preds.append(_timed(sp.predict, ids)[1])
-    return {"n_ues": n_ues, "update_s": float(np.median(ups)), "predict_s": float(np.median(preds)),
-            "total_s": float(np.median(np.add(ups, preds)))}
+    return {
+        "n_ues": n_ues,
+        "update_s": float(np.median(ups)),
+        "predict_s": float(np.median(preds)),
+        "total_s": float(np.median(np.add(ups, preds))),
+    }
 
 
 def cmd_bench_predict(args: argparse.Namespace) -> int:
@@ -110,10 +120,16 @@ def cmd_bench_predict(args: argparse.Namespace) -> int:
     if tr_idx.size == 0 or te_idx.size == 0:
         raise InputError(f"{args.data}: need windows from both training and test users")
     Xtr, Ytr, Xte, Yte = w.X_m[tr_idx], w.Y_m[tr_idx], w.X_m[te_idx], w.Y_m[te_idx]
-    print(f"{summary}; bench on {len(tr_idx)} train / {len(te_idx)} test windows, N_x={args.reservoir}", file=sys.stderr)
+    print(
+        f"{summary}; bench on {len(tr_idx)} train / {len(te_idx)} test windows, N_x={args.reservoir}", file=sys.stderr
+    )
 
-    out: dict[str, Any] = {"data": args.data, "n_reservoir": args.reservoir, "train_windows": int(tr_idx.size),
-                           "test_windows": int(te_idx.size)}
+    out: dict[str, Any] = {
+        "data": args.data,
+        "n_reservoir": args.reservoir,
+        "train_windows": int(tr_idx.size),
+        "test_windows": int(te_idx.size),
+    }
     for dtype in ("float32", "float64"):
         m = EchoStateNetwork(n_reservoir=args.reservoir, seed=args.seed, dtype=dtype)
         _, fit_s = _timed(m.fit, Xtr, Ytr)
@@ -133,35 +149,55 @@ def cmd_bench_predict(args: argparse.Namespace) -> int:
     out["reservoirpy"] = rp
     print(f"streaming: {args.ues} UEs, N_x={args.stream_reservoir} ...", file=sys.stderr)
     sm = EchoStateNetwork(n_reservoir=args.stream_reservoir, seed=args.seed).fit(Xtr, Ytr)
-    out["streaming_esn"] = {"n_reservoir": args.stream_reservoir, **_streaming(sm, args.ues, 5, 5, args.seed), "target_s": 1.0}
+    out["streaming_esn"] = {
+        "n_reservoir": args.stream_reservoir,
+        **_streaming(sm, args.ues, 5, 5, args.seed),
+        "target_s": 1.0,
+    }
     out["streaming_cv"] = _streaming(ConstantVelocity(Ytr.shape[1]), args.ues, 5, 5, args.seed)
     if args.json:
         print(json.dumps(out))
         return 0
     f32, f64 = out["ours_float32"], out["ours_float64"]
-    print(f"\nESN N_x={args.reservoir}, {out['train_windows']} train / {out['test_windows']} test windows ({args.data})")
+    print(
+        f"\nESN N_x={args.reservoir}, {out['train_windows']} train / {out['test_windows']} test windows ({args.data})"
+    )
     print(f"{'':28s} {'fit s':>8s} {'predict s':>10s} {'ADE m':>8s}")
     print(f"{'gcs ESN (float32)':28s} {f32['fit_s']:8.2f} {f32['predict_s']:10.2f} {f32['ade_m']:8.1f}")
     print(f"{'gcs ESN (float64)':28s} {f64['fit_s']:8.2f} {f64['predict_s']:10.2f} {f64['ade_m']:8.1f}")
     if "missing" in rp:
         print(f"{'reservoirpy':28s} {'-':>8s} {'-':>10s} {'-':>8s}   ({rp['missing']})")
     else:
-        print(f"{'reservoirpy ' + rp['version'] + ' (float64)':28s} {rp['fit_s']:8.2f} {rp['predict_s']:10.2f} {rp['ade_m']:8.1f}"
-              f"   (same reservoir: max state diff {rp['state_max_abs_diff']:.1e}, max prediction diff {rp['prediction_max_abs_diff_m']:.1e} m)")
+        print(
+            f"{'reservoirpy ' + rp['version'] + ' (float64)':28s} {rp['fit_s']:8.2f} {rp['predict_s']:10.2f} {rp['ade_m']:8.1f}"
+            f"   (same reservoir: max state diff {rp['state_max_abs_diff']:.1e}, max prediction diff {rp['prediction_max_abs_diff_m']:.1e} m)"
+        )
     print(f"{'constant velocity':28s} {'-':>8s} {'-':>10s} {out['cv']['ade_m']:8.1f}")
     se, sc = out["streaming_esn"], out["streaming_cv"]
     print(f"\nstreaming, {se['n_ues']} UEs, one step + {Ytr.shape[1]}-step prediction for all (median of 5):")
-    print(f"  ESN N_x={se['n_reservoir']}: update {se['update_s'] * 1e3:.0f} ms + predict {se['predict_s'] * 1e3:.0f} ms = "
-          f"{se['total_s'] * 1e3:.0f} ms (target < 1000 ms: {'met' if se['total_s'] < 1.0 else 'MISSED'})")
-    print(f"  constant velocity:  update {sc['update_s'] * 1e3:.0f} ms + predict {sc['predict_s'] * 1e3:.0f} ms = {sc['total_s'] * 1e3:.0f} ms")
+    print(
+        f"  ESN N_x={se['n_reservoir']}: update {se['update_s'] * 1e3:.0f} ms + predict {se['predict_s'] * 1e3:.0f} ms = "
+        f"{se['total_s'] * 1e3:.0f} ms (target < 1000 ms: {'met' if se['total_s'] < 1.0 else 'MISSED'})"
+    )
+    print(
+        f"  constant velocity:  update {sc['update_s'] * 1e3:.0f} ms + predict {sc['predict_s'] * 1e3:.0f} ms = {sc['total_s'] * 1e3:.0f} ms"
+    )
     return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("predict", help="ESN vs reservoirpy (equal N_x, equal data) and streaming cost for 10,000 UEs",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
-                       epilog="examples:\n  gcs bench predict\n  gcs bench predict --data ../shared/data/geolife --reservoir 1000 --json")
-    p.add_argument("--data", default="synthetic:40:3", help="GeoLife folder, CSV, or synthetic[:N[:HOURS[:SEED]]] (default synthetic:40:3)")
+    p = sub.add_parser(
+        "predict",
+        help="ESN vs reservoirpy (equal N_x, equal data) and streaming cost for 10,000 UEs",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n  gcs bench predict\n  gcs bench predict --data ../shared/data/geolife --reservoir 1000 --json",
+    )
+    p.add_argument(
+        "--data",
+        default="synthetic:40:3",
+        help="GeoLife folder, CSV, or synthetic[:N[:HOURS[:SEED]]] (default synthetic:40:3)",
+    )
     p.add_argument("--reservoir", type=int, default=500, help="N_x for the reservoirpy comparison (default 500)")
     p.add_argument("--stride", type=int, default=10)
     p.add_argument("--train-windows", type=int, default=1000)

@@ -35,8 +35,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--counts", default="1,10,25,50", help="fleet sizes to try (default 1,10,25,50)")
     p.add_argument("--window-s", type=float, default=10.0, help="measurement window per size (default 10 s)")
-    p.add_argument("--rates", choices=("normal", "onboard"), default="normal",
-                   help="PX4 stream-rate profile of the simulated links (default normal)")
+    p.add_argument(
+        "--rates",
+        choices=("normal", "onboard"),
+        default="normal",
+        help="PX4 stream-rate profile of the simulated links (default normal)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object per fleet size")
     p.set_defaults(func=run)
 
@@ -70,14 +74,39 @@ async def _measure(n: int, window_s: float, rates: str = "normal") -> dict:
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
     base = _free_base(n)
-    sim = subprocess.Popen([sys.executable, "-m", "gcs.cli", "sim", "--count", str(n), "--base-port", str(base),
-                            "--spread", "3", "--rates", rates], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    sim = subprocess.Popen(  # noqa: ASYNC220 - started once, before any await that matters
+        [
+            sys.executable,
+            "-m",
+            "gcs.cli",
+            "sim",
+            "--count",
+            str(n),
+            "--base-port",
+            str(base),
+            "--spread",
+            "3",
+            "--rates",
+            rates,
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     instances: list = []
     plugins: list = []
     tasks: list[asyncio.Task] = []
     expected_hz = 50.0 if rates == "onboard" else PX4_POSITION_HZ
-    out = {"vehicles": n, "rates": rates, "sim_cpu_pct": None, "cpu_per_vehicle_pct": None, "all_healthy": False,
-           "position_hz_min": None, "position_hz_mean": None, "ground_cpu_pct": None, "connect_s": None}
+    out = {
+        "vehicles": n,
+        "rates": rates,
+        "sim_cpu_pct": None,
+        "cpu_per_vehicle_pct": None,
+        "all_healthy": False,
+        "position_hz_min": None,
+        "position_hz_mean": None,
+        "ground_cpu_pct": None,
+        "connect_s": None,
+    }
     try:
         t0 = time.monotonic()
         for i in range(n):
@@ -94,6 +123,7 @@ async def _measure(n: int, window_s: float, rates: str = "normal") -> dict:
             async for ok in t.subscribe_health_all_ok():
                 if ok:
                     return
+
         await asyncio.wait_for(asyncio.gather(*(healthy(t) for t in tels)), 60)
         out["connect_s"] = round(time.monotonic() - t0, 2)
         await asyncio.sleep(2.0)  # settle
@@ -113,19 +143,27 @@ async def _measure(n: int, window_s: float, rates: str = "normal") -> dict:
             async for c in s.is_connected_state():
                 if not c:
                     bad[i] = True
+
         for i, (t, s) in enumerate(zip(tels, systems)):
-            tasks += [asyncio.ensure_future(count_pos(i, t)), asyncio.ensure_future(watch_health(i, t)),
-                      asyncio.ensure_future(watch_link(i, s))]
+            tasks += [
+                asyncio.ensure_future(count_pos(i, t)),
+                asyncio.ensure_future(watch_health(i, t)),
+                asyncio.ensure_future(watch_link(i, s)),
+            ]
         cpu0, g0, w0 = _cpu_s(sim.pid), time.process_time(), time.monotonic()
         await asyncio.sleep(window_s)
         cpu1, g1, w1 = _cpu_s(sim.pid), time.process_time(), time.monotonic()
         hz = [c / (w1 - w0) for c in counts]
         connected = [await s.is_connected() for s in systems]
         sim_pct = 100.0 * (cpu1 - cpu0) / (w1 - w0)
-        out.update(sim_cpu_pct=round(sim_pct, 1), cpu_per_vehicle_pct=round(sim_pct / n, 2),
-                   ground_cpu_pct=round(100.0 * (g1 - g0) / (w1 - w0), 1),
-                   position_hz_min=round(min(hz), 2), position_hz_mean=round(sum(hz) / n, 2),
-                   all_healthy=bool(all(connected) and not any(bad) and min(hz) >= 0.8 * expected_hz))
+        out.update(
+            sim_cpu_pct=round(sim_pct, 1),
+            cpu_per_vehicle_pct=round(sim_pct / n, 2),
+            ground_cpu_pct=round(100.0 * (g1 - g0) / (w1 - w0), 1),
+            position_hz_min=round(min(hz), 2),
+            position_hz_mean=round(sum(hz) / n, 2),
+            all_healthy=bool(all(connected) and not any(bad) and min(hz) >= 0.8 * expected_hz),
+        )
         return out
     finally:
         for t in tasks:
@@ -161,14 +199,18 @@ def run(args: argparse.Namespace) -> int:
     if not args.json:
         want = "pos Hz min/mean (PX4 " + ("50)" if args.rates == "onboard" else "5)")
         print(f"rates: PX4 {args.rates} mavlink mode")
-        print(f"{'vehicles':>8}  {'sim CPU %':>9}  {'CPU/vehicle %':>13}  {want:>23}  "
-              f"{'ground CPU %':>12}  {'connect s':>9}  all healthy")
+        print(
+            f"{'vehicles':>8}  {'sim CPU %':>9}  {'CPU/vehicle %':>13}  {want:>23}  "
+            f"{'ground CPU %':>12}  {'connect s':>9}  all healthy"
+        )
         for r in rows:
             hz = f"{r['position_hz_min']}/{r['position_hz_mean']}" if r["position_hz_min"] is not None else "-"
-            print(f"{r['vehicles']:>8}  {r['sim_cpu_pct'] if r['sim_cpu_pct'] is not None else '-':>9}  "
-                  f"{r['cpu_per_vehicle_pct'] if r['cpu_per_vehicle_pct'] is not None else '-':>13}  {hz:>23}  "
-                  f"{r['ground_cpu_pct'] if r['ground_cpu_pct'] is not None else '-':>12}  "
-                  f"{r['connect_s'] if r['connect_s'] is not None else '-':>9}  {'yes' if r['all_healthy'] else 'NO'}")
+            print(
+                f"{r['vehicles']:>8}  {r['sim_cpu_pct'] if r['sim_cpu_pct'] is not None else '-':>9}  "
+                f"{r['cpu_per_vehicle_pct'] if r['cpu_per_vehicle_pct'] is not None else '-':>13}  {hz:>23}  "
+                f"{r['ground_cpu_pct'] if r['ground_cpu_pct'] is not None else '-':>12}  "
+                f"{r['connect_s'] if r['connect_s'] is not None else '-':>9}  {'yes' if r['all_healthy'] else 'NO'}"
+            )
     # Every Mavsdk, plugin and System was destroyed above, in order. With tens of instances created in
     # one process, libmavsdk 4.1.0 still crashes in its static destructors at exit (after Python's
     # finalisation; seen as SIGSEGV / "double free"), so leave without running them.

@@ -38,7 +38,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     cur = read_points_csv(args.current)
     tgt = read_points_csv(args.targets)
-    pairs, total_d, total_e = assign_positions(cur.latlon, tgt.latlon, args.cost, Airframe(), row_names=cur.ids, col_names=tgt.ids)
+    pairs, total_d, total_e = assign_positions(
+        cur.latlon, tgt.latlon, args.cost, Airframe(), row_names=cur.ids, col_names=tgt.ids
+    )
     out = {
         "pairs": [{"uav": cur.ids[i], "target": tgt.ids[j], "distance_m": d, "energy_j": e} for i, j, d, e in pairs],
         "total_distance_m": total_d,

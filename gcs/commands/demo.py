@@ -21,10 +21,14 @@ assignment and, at the end, the report (coverage vs the reactive baseline).
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="fly the built-in SITL fleet over a synthetic crowd for a few short periods",
-                       description="End-to-end demo: built-in SITL fleet of 3, synthetic UEs, prediction, placement, "
-                                   "Kuhn-Munkres repositioning, flight log and report.",
-                       epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "demo",
+        help="fly the built-in SITL fleet over a synthetic crowd for a few short periods",
+        description="End-to-end demo: built-in SITL fleet of 3, synthetic UEs, prediction, placement, "
+        "Kuhn-Munkres repositioning, flight log and report.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--periods", type=int, default=4, help="periods after the initial placement (default 4)")
     p.add_argument("--vehicles", type=int, default=3, help="number of simulated UAV-BSs (default 3)")
     p.add_argument("--ues", type=int, default=60, help="synthetic UEs (default 60)")
@@ -54,10 +58,24 @@ def main(args: argparse.Namespace) -> int:
     log = FlightLog(args.log)
     t0 = time.monotonic()
     if not args.json:
-        print(f"demo: {args.vehicles} simulated UAV-BSs, {args.ues} UEs, T = {fleet.period_s:g} s, lambda = {fleet.sample_interval_s:g} s, "
-              f"tau = {fleet.sample_window_s:g} s, {args.time_scale:g}x real time; connecting, preflight, takeoff ...", file=sys.stderr, flush=True)
-    result = asyncio.run(fly_against_sitl(fleet, feed, log, periods=args.periods, time_scale=args.time_scale,
-                                          on_period=printer(args.json), predictor=args.predictor, handle_signals=True))
+        print(
+            f"demo: {args.vehicles} simulated UAV-BSs, {args.ues} UEs, T = {fleet.period_s:g} s, lambda = {fleet.sample_interval_s:g} s, "
+            f"tau = {fleet.sample_window_s:g} s, {args.time_scale:g}x real time; connecting, preflight, takeoff ...",
+            file=sys.stderr,
+            flush=True,
+        )
+    result = asyncio.run(
+        fly_against_sitl(
+            fleet,
+            feed,
+            log,
+            periods=args.periods,
+            time_scale=args.time_scale,
+            on_period=printer(args.json),
+            predictor=args.predictor,
+            handle_signals=True,
+        )
+    )
     rep = build_report(read_log(args.log))
     if args.plot:
         plot_report(rep, args.plot)
@@ -66,7 +84,12 @@ def main(args: argparse.Namespace) -> int:
     else:
         print()
         print(format_report(rep))
-        print(f"\ndemo done in {time.monotonic() - t0:.1f} s; exit action {fleet.exit_action}: "
-              + ", ".join(f"{k} {v.get('result') if isinstance(v, dict) else v}" for k, v in result.summary.exit_results.items())
-              + f"; log {args.log}" + (f"; plot {args.plot}" if args.plot else ""))
+        print(
+            f"\ndemo done in {time.monotonic() - t0:.1f} s; exit action {fleet.exit_action}: "
+            + ", ".join(
+                f"{k} {v.get('result') if isinstance(v, dict) else v}" for k, v in result.summary.exit_results.items()
+            )
+            + f"; log {args.log}"
+            + (f"; plot {args.plot}" if args.plot else "")
+        )
     return 0 if result.summary.reason.endswith("done") else 1

@@ -24,19 +24,51 @@ Ctrl-C / SIGTERM sends every airborne vehicle the fleet's exit_action and closes
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("fly", help="run the controller: predict, place, reposition every period",
-                       description="Keep a fleet of UAV-BSs over moving UEs (the paper's Algorithm 1), live or --dry-run.",
-                       epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "fly",
+        help="run the controller: predict, place, reposition every period",
+        description="Keep a fleet of UAV-BSs over moving UEs (the paper's Algorithm 1), live or --dry-run.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--fleet", required=True, help="fleet YAML file")
-    p.add_argument("--dry-run", action="store_true", help="no vehicle connection: same planning, UAVs assumed to arrive")
+    p.add_argument(
+        "--dry-run", action="store_true", help="no vehicle connection: same planning, UAVs assumed to arrive"
+    )
     p.add_argument("--json", action="store_true", help="one JSON line per period on stdout instead of tables")
-    p.add_argument("--periods", type=int, default=None, help="stop after N periods after the initial placement (default: until the feed ends or Ctrl-C)")
-    p.add_argument("--feed", default=None, help="override the fleet file's feed: synthetic | csv:PATH | geolife:DIR | udp[:HOST:PORT]")
-    p.add_argument("--speedup", type=float, default=None, help="feed time compression (replay/synthetic); dry-run default: as fast as possible")
+    p.add_argument(
+        "--periods",
+        type=int,
+        default=None,
+        help="stop after N periods after the initial placement (default: until the feed ends or Ctrl-C)",
+    )
+    p.add_argument(
+        "--feed",
+        default=None,
+        help="override the fleet file's feed: synthetic | csv:PATH | geolife:DIR | udp[:HOST:PORT]",
+    )
+    p.add_argument(
+        "--speedup",
+        type=float,
+        default=None,
+        help="feed time compression (replay/synthetic); dry-run default: as fast as possible",
+    )
     p.add_argument("--predictor", default=None, help="override prediction.model: cv, cv:W, last, kalman, esn:PATH.npz")
-    p.add_argument("--cost", choices=("distance", "energy"), default="distance", help="Kuhn-Munkres cost (default distance, as the paper)")
-    p.add_argument("--log", default=None, help="flight log (JSON lines); default flight-<fleet name>.jsonl, none in --dry-run")
-    p.add_argument("--duration", type=float, default=None, help="synthetic feed length in feed seconds (default: enough for --periods, else 2 h)")
+    p.add_argument(
+        "--cost",
+        choices=("distance", "energy"),
+        default="distance",
+        help="Kuhn-Munkres cost (default distance, as the paper)",
+    )
+    p.add_argument(
+        "--log", default=None, help="flight log (JSON lines); default flight-<fleet name>.jsonl, none in --dry-run"
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="synthetic feed length in feed seconds (default: enough for --periods, else 2 h)",
+    )
     p.set_defaults(func=main)
 
 
@@ -61,7 +93,9 @@ def table(rec: dict[str, Any]) -> str:
         head += f"  (predicted {rec['prediction']['lead_s']:.0f} s ahead, mean shift {rec['prediction']['mean_shift_m']:.0f} m)"
     lines = [head, f"  {'UAV':<8} {'from':<22} {'to':<22} {'dist m':>8} {'energy kJ':>10} {'UEs':>5}  result"]
     for r in rec["rows"]:
-        lines.append(f"  {r['uav']:<8} {fmt_ll(r['from']):<22} {fmt_ll(r['to']):<22} {r['distance_m']:>8.1f} {r['energy_j'] / 1e3:>10.2f} {r['ues_covered']:>5d}  {r['result']}")
+        lines.append(
+            f"  {r['uav']:<8} {fmt_ll(r['from']):<22} {fmt_ll(r['to']):<22} {r['distance_m']:>8.1f} {r['energy_j'] / 1e3:>10.2f} {r['ues_covered']:>5d}  {r['result']}"
+        )
     tot_d = sum(r["distance_m"] for r in rec["rows"])
     tot_e = sum(r["energy_j"] for r in rec["rows"])
     lines.append(f"  {'total':<8} {'':<22} {'':<22} {tot_d:>8.1f} {tot_e / 1e3:>10.2f}")
@@ -78,6 +112,7 @@ def printer(as_json: bool):
             print(json.dumps(rec, separators=(",", ":")), flush=True)
         else:
             print(table(rec), flush=True)
+
     return out
 
 
@@ -92,15 +127,26 @@ def main(args: argparse.Namespace) -> int:
         raise InputError(f"--periods: must be >= 0, got {args.periods}")
     kind, arg = parse_feed_arg(args.feed) if args.feed else (None, None)
     speed = args.speedup if args.speedup is not None else (math.inf if args.dry_run else None)
-    feed = open_feed(fleet, feed_duration_s(fleet, args.periods, args.duration), kind=kind,
-                     path=arg if kind in ("csv", "geolife") else None, bind=arg if kind == "udp" else None, speedup=speed)
+    feed = open_feed(
+        fleet,
+        feed_duration_s(fleet, args.periods, args.duration),
+        kind=kind,
+        path=arg if kind in ("csv", "geolife") else None,
+        bind=arg if kind == "udp" else None,
+        speedup=speed,
+    )
     log_path = args.log if args.log is not None else (None if args.dry_run else f"flight-{fleet.name}.jsonl")
     log = FlightLog(log_path)
     ex = DryFleet(fleet, log) if args.dry_run else LiveFleet(fleet, log)
     if not args.dry_run:
         quiet_mavsdk()
-    ctl = Controller(fleet, feed, ex, log, RunOptions(periods=args.periods, cost=args.cost, predictor=args.predictor,
-                                                      on_period=printer(args.json)))
+    ctl = Controller(
+        fleet,
+        feed,
+        ex,
+        log,
+        RunOptions(periods=args.periods, cost=args.cost, predictor=args.predictor, on_period=printer(args.json)),
+    )
     summary = run(ctl)
     done = f"{summary.periods} period(s) done"
     reason = summary.reason if summary.reason != done else "as asked"

@@ -27,51 +27,82 @@ exit codes: 0 all vehicles ok, 1 some vehicle failed or did not acknowledge,
 """
 
 HELP = {
-    "preflight": ("check every vehicle: connection, system id, autopilot, health, GPS, home, battery, fence on board, armable",
-                  "  gcs ops preflight --fleet fleet_configs/sim-3.yaml\n"
-                  "  gcs ops preflight --fleet fleet_configs/px4-sitl-3.yaml --only uav2 --json\n"
-                  "Prints one row per vehicle (PASS/FAIL per check) and the reason of every FAIL;\n"
-                  "exits 1 if any vehicle fails. Read-only: nothing is sent except requests."),
-    "status": ("one line per vehicle: mode, armed, position, altitude, battery, link age (refreshes until Ctrl-C)",
-               "  gcs ops status --fleet fleet_configs/sim-3.yaml\n"
-               "  gcs ops status --fleet fleet_configs/sim-3.yaml --json      # once, for scripts\n"
-               "Refreshes every --interval seconds until Ctrl-C; with --json prints once and exits\n"
-               "(1 if a vehicle could not be reached)."),
-    "takeoff": ("preflight, arm and take off the chosen vehicles to the fleet altitude (asks first)",
-                "  gcs ops takeoff --fleet fleet_configs/sim-3.yaml\n"
-                "  gcs ops takeoff --fleet fleet_configs/sim-3.yaml --only uav1 --yes\n"
-                "A vehicle that fails preflight is not armed (its row says PREFLIGHT_FAIL and why)."),
-    "hold": ("hold position now (PX4 AUTO.LOITER, ArduCopter GUIDED at the current position); no prompt",
-             "  gcs ops hold --fleet fleet_configs/sim-3.yaml\n"
-             "  gcs ops hold --fleet fleet_configs/sim-3.yaml --only uav3\n"
-             "Hold is the brake: it never starts a movement, so it does not ask for confirmation."),
-    "rtl": ("return to launch (asks first)",
-            "  gcs ops rtl --fleet fleet_configs/sim-3.yaml\n"
-            "  gcs ops rtl --fleet fleet_configs/sim-3.yaml --only uav1,uav2 --yes"),
-    "land": ("land where the vehicle is (asks first)",
-             "  gcs ops land --fleet fleet_configs/sim-3.yaml --only uav2\n"
-             "  gcs ops land --fleet fleet_configs/sim-3.yaml --yes --json"),
-    "fence": ("upload the fleet file's geofence, read it back and compare (asks first)",
-              "  gcs ops fence --fleet fleet_configs/sim-3.yaml --yes\n"
-              "Each row says SUCCESS only if the polygons read back equal the fleet file's."),
+    "preflight": (
+        "check every vehicle: connection, system id, autopilot, health, GPS, home, battery, fence on board, armable",
+        "  gcs ops preflight --fleet fleet_configs/sim-3.yaml\n"
+        "  gcs ops preflight --fleet fleet_configs/px4-sitl-3.yaml --only uav2 --json\n"
+        "Prints one row per vehicle (PASS/FAIL per check) and the reason of every FAIL;\n"
+        "exits 1 if any vehicle fails. Read-only: nothing is sent except requests.",
+    ),
+    "status": (
+        "one line per vehicle: mode, armed, position, altitude, battery, link age (refreshes until Ctrl-C)",
+        "  gcs ops status --fleet fleet_configs/sim-3.yaml\n"
+        "  gcs ops status --fleet fleet_configs/sim-3.yaml --json      # once, for scripts\n"
+        "Refreshes every --interval seconds until Ctrl-C; with --json prints once and exits\n"
+        "(1 if a vehicle could not be reached).",
+    ),
+    "takeoff": (
+        "preflight, arm and take off the chosen vehicles to the fleet altitude (asks first)",
+        "  gcs ops takeoff --fleet fleet_configs/sim-3.yaml\n"
+        "  gcs ops takeoff --fleet fleet_configs/sim-3.yaml --only uav1 --yes\n"
+        "A vehicle that fails preflight is not armed (its row says PREFLIGHT_FAIL and why).",
+    ),
+    "hold": (
+        "hold position now (PX4 AUTO.LOITER, ArduCopter GUIDED at the current position); no prompt",
+        "  gcs ops hold --fleet fleet_configs/sim-3.yaml\n"
+        "  gcs ops hold --fleet fleet_configs/sim-3.yaml --only uav3\n"
+        "Hold is the brake: it never starts a movement, so it does not ask for confirmation.",
+    ),
+    "rtl": (
+        "return to launch (asks first)",
+        "  gcs ops rtl --fleet fleet_configs/sim-3.yaml\n"
+        "  gcs ops rtl --fleet fleet_configs/sim-3.yaml --only uav1,uav2 --yes",
+    ),
+    "land": (
+        "land where the vehicle is (asks first)",
+        "  gcs ops land --fleet fleet_configs/sim-3.yaml --only uav2\n"
+        "  gcs ops land --fleet fleet_configs/sim-3.yaml --yes --json",
+    ),
+    "fence": (
+        "upload the fleet file's geofence, read it back and compare (asks first)",
+        "  gcs ops fence --fleet fleet_configs/sim-3.yaml --yes\n"
+        "Each row says SUCCESS only if the polygons read back equal the fleet file's.",
+    ),
 }
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("ops", help="field-trial commands: preflight, status, takeoff, hold, rtl, land, fence",
-                       description="Field-trial operations on a fleet, all vehicles at once, every call time-bounded.",
-                       epilog="examples:\n" + "\n".join(f"  gcs ops {k} --fleet fleet_configs/sim-3.yaml" for k in HELP) + "\n" + COMMON,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "ops",
+        help="field-trial commands: preflight, status, takeoff, hold, rtl, land, fence",
+        description="Field-trial operations on a fleet, all vehicles at once, every call time-bounded.",
+        epilog="examples:\n"
+        + "\n".join(f"  gcs ops {k} --fleet fleet_configs/sim-3.yaml" for k in HELP)
+        + "\n"
+        + COMMON,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ops = p.add_subparsers(dest="op", metavar="OP", required=True)
     for name, (short, examples) in HELP.items():
-        q = ops.add_parser(name, help=short, description=short[0].upper() + short[1:] + ".",
-                           epilog="examples:\n" + examples + "\n" + COMMON, formatter_class=argparse.RawDescriptionHelpFormatter)
+        q = ops.add_parser(
+            name,
+            help=short,
+            description=short[0].upper() + short[1:] + ".",
+            epilog="examples:\n" + examples + "\n" + COMMON,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
         q.add_argument("--fleet", required=True, help="fleet YAML file")
         q.add_argument("--only", default=None, metavar="ID,ID", help="act on these vehicle ids only (default: all)")
         q.add_argument("--yes", action="store_true", help="do not ask for confirmation")
         q.add_argument("--json", action="store_true", help="JSON on stdout instead of a table")
         q.add_argument("--connect-timeout", type=float, default=None, metavar="S", help="per-vehicle connect limit, s")
-        q.add_argument("--wait", type=float, default=8.0, metavar="S", help="how long to wait for telemetry before judging, s (default 8)")
+        q.add_argument(
+            "--wait",
+            type=float,
+            default=8.0,
+            metavar="S",
+            help="how long to wait for telemetry before judging, s (default 8)",
+        )
         if name == "status":
             q.add_argument("--interval", type=float, default=1.0, metavar="S", help="refresh period, s (default 1)")
         q.set_defaults(func=main, op=name)
@@ -87,21 +118,32 @@ def preflight_table(fleet_name: str, reports: list[Any]) -> str:
     lines = [f"preflight  fleet {fleet_name}  ({len(reports)} vehicle{'s' if len(reports) != 1 else ''})", head]
     for r in reports:
         marks = {c.name: c.mark for c in r.checks}
-        lines.append(f"{r.id:<{w}}  " + "  ".join(f"{marks.get(c, '-'):<{n}}" for c, n in zip(CHECKS, cols)) + f"  {'PASS' if r.ok else 'FAIL'}")
+        lines.append(
+            f"{r.id:<{w}}  "
+            + "  ".join(f"{marks.get(c, '-'):<{n}}" for c, n in zip(CHECKS, cols))
+            + f"  {'PASS' if r.ok else 'FAIL'}"
+        )
     fails = [(r.id, c) for r in reports for c in r.checks if c.ok is False]
     if fails:
         lines.append("why:")
         lines += [f"  {vid} {c.name}: {c.detail}" for vid, c in fails]
     n_ok = sum(r.ok for r in reports)
-    lines.append(f"{n_ok}/{len(reports)} vehicle(s) ready" + ("" if n_ok == len(reports) else "  -- DO NOT FLY the failed ones"))
+    lines.append(
+        f"{n_ok}/{len(reports)} vehicle(s) ready" + ("" if n_ok == len(reports) else "  -- DO NOT FLY the failed ones")
+    )
     return "\n".join(lines)
 
 
 def action_table(action: str, rows: list[Any]) -> str:
     w = max(8, *(len(r.id) for r in rows))
-    lines = [f"{action}: {len(rows)} vehicle(s)", f"{'vehicle':<{w}}  {'ack':<4}  {'result':<26} {'latency s':>9}  {'mode now':<16} detail"]
+    lines = [
+        f"{action}: {len(rows)} vehicle(s)",
+        f"{'vehicle':<{w}}  {'ack':<4}  {'result':<26} {'latency s':>9}  {'mode now':<16} detail",
+    ]
     for r in rows:
-        lines.append(f"{r.id:<{w}}  {'OK' if r.ok else 'FAIL':<4}  {r.result:<26} {r.latency_s:>9.2f}  {r.mode_after or '-':<16} {r.detail}")
+        lines.append(
+            f"{r.id:<{w}}  {'OK' if r.ok else 'FAIL':<4}  {r.result:<26} {r.latency_s:>9.2f}  {r.mode_after or '-':<16} {r.detail}"
+        )
     n_ok = sum(r.ok for r in rows)
     lines.append(f"{n_ok}/{len(rows)} acknowledged")
     return "\n".join(lines)
@@ -113,18 +155,24 @@ def _f(x: Any, fmt: str) -> str:
 
 def status_lines(rows: list[dict[str, Any]]) -> list[str]:
     w = max(8, *(len(r["id"]) for r in rows))
-    out = [f"{'vehicle':<{w}}  {'mode':<14} {'armed':<5} {'air':<4} {'lat':>11} {'lon':>12} {'alt m':>6} {'batt %':>6} {'link s':>6}  note"]
+    out = [
+        f"{'vehicle':<{w}}  {'mode':<14} {'armed':<5} {'air':<4} {'lat':>11} {'lon':>12} {'alt m':>6} {'batt %':>6} {'link s':>6}  note"
+    ]
     for r in rows:
         if not r["connected"]:
-            out.append(f"{r['id']:<{w}}  {'NO LINK':<14} {'':<5} {'':<4} {'':>11} {'':>12} {'':>6} {'':>6} {'':>6}  {r['error']}")
+            out.append(
+                f"{r['id']:<{w}}  {'NO LINK':<14} {'':<5} {'':<4} {'':>11} {'':>12} {'':>6} {'':>6} {'':>6}  {r['error']}"
+            )
             continue
         age = r["link_age_s"]
         note = "" if r["link_ok"] else "LINK LOST"
         if r.get("last_text"):
             note = (note + "  " if note else "") + r["last_text"]
-        out.append(f"{r['id']:<{w}}  {r['mode']:<14} {'yes' if r['armed'] else 'no':<5} {'yes' if r['in_air'] else 'no':<4} "
-                   f"{_f(r['lat'], '.6f'):>11} {_f(r['lon'], '.6f'):>12} {_f(r['rel_alt_m'], '.1f'):>6} {_f(r['battery_pct'], '.0f'):>6} "
-                   f"{_f(age, '.1f'):>6}  {note}")
+        out.append(
+            f"{r['id']:<{w}}  {r['mode']:<14} {'yes' if r['armed'] else 'no':<5} {'yes' if r['in_air'] else 'no':<4} "
+            f"{_f(r['lat'], '.6f'):>11} {_f(r['lon'], '.6f'):>12} {_f(r['rel_alt_m'], '.1f'):>6} {_f(r['battery_pct'], '.0f'):>6} "
+            f"{_f(age, '.1f'):>6}  {note}"
+        )
     return out
 
 
@@ -132,12 +180,17 @@ def confirm(action: str, ids: list[str], fleet: Any, assume_yes: bool) -> None:
     """Ask on the terminal; without a terminal and without --yes, refuse (InputError, exit 2)."""
     if assume_yes:
         return
-    what = {"takeoff": f"ARM and TAKE OFF to {fleet.altitude_m:g} m above home",
-            "rtl": "RETURN TO LAUNCH", "land": "LAND where they are",
-            "fence": "REPLACE the geofence on board with the fleet file's"}[action]
+    what = {
+        "takeoff": f"ARM and TAKE OFF to {fleet.altitude_m:g} m above home",
+        "rtl": "RETURN TO LAUNCH",
+        "land": "LAND where they are",
+        "fence": "REPLACE the geofence on board with the fleet file's",
+    }[action]
     if not (sys.stdin.isatty() and sys.stderr.isatty()):
-        raise InputError(f"ops {action}: refusing to act without confirmation (no terminal to ask on); "
-                         f"add --yes to {action} {', '.join(ids)}")
+        raise InputError(
+            f"ops {action}: refusing to act without confirmation (no terminal to ask on); "
+            f"add --yes to {action} {', '.join(ids)}"
+        )
     print(f"{what}: {', '.join(ids)}  (fleet {fleet.name})", file=sys.stderr)
     try:
         answer = input(f"type 'yes' to {action} {len(ids)} vehicle(s): ")
@@ -185,7 +238,9 @@ async def _run(args: argparse.Namespace, fleet: Any, vehicles: list[Any]) -> int
         rows = await ops.act(session, args.op, args.wait)
         ok = all(r.ok for r in rows)
         if args.json:
-            print(json.dumps({"fleet": fleet.name, "action": args.op, "ok": ok, "vehicles": [r.to_dict() for r in rows]}))
+            print(
+                json.dumps({"fleet": fleet.name, "action": args.op, "ok": ok, "vehicles": [r.to_dict() for r in rows]})
+            )
         else:
             print(action_table(args.op, rows))
         return 0 if ok else 1
@@ -197,7 +252,14 @@ async def _status(session: Any, args: argparse.Namespace) -> int:
     from gcs import ops
 
     links = session.connected()
-    await asyncio.gather(*(l.wait_for(lambda t: t.position_at > 0 and t.battery_at > 0 and t.flight_mode != "UNKNOWN", min(args.wait, 5.0)) for l in links))
+    await asyncio.gather(
+        *(
+            l.wait_for(
+                lambda t: t.position_at > 0 and t.battery_at > 0 and t.flight_mode != "UNKNOWN", min(args.wait, 5.0)
+            )
+            for l in links
+        )
+    )
     if args.json:
         rows = ops.status_rows(session)
         print(json.dumps({"fleet": session.fleet.name, "vehicles": rows}))
@@ -222,7 +284,7 @@ async def _status(session: Any, args: argparse.Namespace) -> int:
             printed = len(lines)
             try:
                 await asyncio.wait_for(stop.wait(), args.interval)
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 pass
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM):

@@ -42,8 +42,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ues", required=True, metavar="UES.csv", help="UE snapshot: id,lat,lon")
     p.add_argument("--cost", choices=COSTS, default="distance", help="assignment cost (default: distance)")
     p.add_argument("--battery-pct", type=float, default=100.0, help="charge of every UAV at the start (default: 100)")
-    p.add_argument("--compare", action="store_true", help="also compare exact, approximate and K-means-centroid placement on the same clusters")
-    p.add_argument("--plot", metavar="FILE.png", help="draw UEs, coverage disks, moves and the fence (needs the 'plot' extra)")
+    p.add_argument(
+        "--compare",
+        action="store_true",
+        help="also compare exact, approximate and K-means-centroid placement on the same clusters",
+    )
+    p.add_argument(
+        "--plot", metavar="FILE.png", help="draw UEs, coverage disks, moves and the fence (needs the 'plot' extra)"
+    )
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=run)
 
@@ -60,8 +66,16 @@ def plot_plan(path: str, fleet: Fleet, ue_latlon: np.ndarray, uavs: list[UavStat
     fence = fence_of(fleet.geofence)
     frame = fence.frame
     ue = frame.points_xy(ue_latlon[:, 0], ue_latlon[:, 1])
-    tg = frame.points_xy([t.lat for t in plan.targets], [t.lon for t in plan.targets]) if plan.targets else np.zeros((0, 2))
-    served = serve_ues(ue, tg, plan.targets[0].coverage_radius_m, fleet.placement.capacity_users) >= 0 if plan.targets else np.zeros(len(ue), bool)
+    tg = (
+        frame.points_xy([t.lat for t in plan.targets], [t.lon for t in plan.targets])
+        if plan.targets
+        else np.zeros((0, 2))
+    )
+    served = (
+        serve_ues(ue, tg, plan.targets[0].coverage_radius_m, fleet.placement.capacity_users) >= 0
+        if plan.targets
+        else np.zeros(len(ue), bool)
+    )
     fig, ax = plt.subplots(figsize=(7, 7))
     ring = frame.points_xy([v[0] for v in fleet.geofence.inclusion], [v[1] for v in fleet.geofence.inclusion])
     ax.plot(ring[:, 0], ring[:, 1], "k-", lw=1, label="geofence")
@@ -126,22 +140,32 @@ def run(args: argparse.Namespace) -> int:
             d["placement_comparison"] = comparison
         print(json.dumps(d, indent=2))
         return 0
-    print(f"fleet {fleet.name}: {len(uavs)} UAV-BSs, {len(ues.ids)} UEs, altitude {fleet.altitude_m:g} m, "
-          f"capacity {fleet.placement.capacity_users} UEs per UAV-BS")
+    print(
+        f"fleet {fleet.name}: {len(uavs)} UAV-BSs, {len(ues.ids)} UEs, altitude {fleet.altitude_m:g} m, "
+        f"capacity {fleet.placement.capacity_users} UEs per UAV-BS"
+    )
     print(f"{'target':>6}  {'lat':>10}  {'lon':>11}  {'radius_m':>8}  {'covered':>7}  {'cluster':>7}")
     for j, t in enumerate(plan.targets):
-        print(f"{j:>6}  {t.lat:>10.6f}  {t.lon:>11.6f}  {t.coverage_radius_m:>8.1f}  {t.ues_covered:>7}  {t.cluster_size:>7}")
+        print(
+            f"{j:>6}  {t.lat:>10.6f}  {t.lon:>11.6f}  {t.coverage_radius_m:>8.1f}  {t.ues_covered:>7}  {t.cluster_size:>7}"
+        )
     print(f"{'uav':<8}  {'target':>6}  {'distance_m':>10}  {'energy_kJ':>9}")
     for p in plan.pairs:
         print(f"{p.uav:<8}  {p.target:>6}  {p.distance_m:>10.1f}  {p.energy_j / 1e3:>9.2f}")
-    print(f"total distance {plan.total_distance_m:.1f} m, energy {plan.total_energy_j / 1e3:.2f} kJ, "
-          f"coverage {100 * plan.coverage_ratio:.1f}% of UEs")
+    print(
+        f"total distance {plan.total_distance_m:.1f} m, energy {plan.total_energy_j / 1e3:.2f} kJ, "
+        f"coverage {100 * plan.coverage_ratio:.1f}% of UEs"
+    )
     if plan.unassigned:
         print(f"unassigned: {', '.join(plan.unassigned)}")
     for note in plan.notes:
         print(f"note: {note}")
     if comparison is not None:
-        print("placement on the same clusters (covered: own-cluster UEs in each disk, no cap; coverage: fleet-wide, capped):")
+        print(
+            "placement on the same clusters (covered: own-cluster UEs in each disk, no cap; coverage: fleet-wide, capped):"
+        )
         for method, c in comparison.items():
-            print(f"  {method:<8}  covered {c['covered']} = {sum(c['covered'])}  coverage {100 * c['coverage_ratio']:.1f}%")
+            print(
+                f"  {method:<8}  covered {c['covered']} = {sum(c['covered'])}  coverage {100 * c['coverage_ratio']:.1f}%"
+            )
     return 0

@@ -18,9 +18,16 @@ import numpy as np
 from gcs.errors import InputError
 
 _RAW = argparse.RawDescriptionHelpFormatter
-ESN_FLAGS = {"reservoir": "n_reservoir", "spectral_radius": "spectral_radius", "leak_rate": "leak_rate",
-             "input_scaling": "input_scaling", "ridge": "ridge", "mode": "mode", "ema_beta": "ema_beta",
-             "connectivity": "connectivity"}
+ESN_FLAGS = {
+    "reservoir": "n_reservoir",
+    "spectral_radius": "spectral_radius",
+    "leak_rate": "leak_rate",
+    "input_scaling": "input_scaling",
+    "ridge": "ridge",
+    "mode": "mode",
+    "ema_beta": "ema_beta",
+    "connectivity": "connectivity",
+}
 
 
 def _users(text: str | None) -> list[str] | None:
@@ -28,8 +35,12 @@ def _users(text: str | None) -> list[str] | None:
 
 
 def _data_args(p: argparse.ArgumentParser, required: bool = True) -> None:
-    p.add_argument("--data", required=required, help="GeoLife folder (Data/<user>/Trajectory/*.plt), a ue_id,t,lat,lon CSV, "
-                   "or synthetic[:N_UES[:HOURS[:SEED]]]")
+    p.add_argument(
+        "--data",
+        required=required,
+        help="GeoLife folder (Data/<user>/Trajectory/*.plt), a ue_id,t,lat,lon CSV, "
+        "or synthetic[:N_UES[:HOURS[:SEED]]]",
+    )
     p.add_argument("--users", help="comma-separated user/UE ids to use (default: see the command)")
     p.add_argument("--stride", type=int, default=10, help="steps between window starts (default 10 = 30 s)")
     p.add_argument("--step-s", type=float, default=3.0, help="resampling step in seconds (paper: 3)")
@@ -50,9 +61,15 @@ def _esn_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--connectivity", type=int, help="non-zeros per reservoir row")
     g.add_argument("--mode", choices=["direct", "autoregressive"], help="multi-step output mode")
     g.add_argument("--speed-bins", help="comma-separated speed thresholds in m/s: one readout per speed band (e.g. 2)")
-    g.add_argument("--no-gate", action="store_true", help="never fall back to the extrapolation for out-of-range speeds")
-    g.add_argument("--no-residual", action="store_true", help="learn positions directly, not the residual over extrapolation")
-    g.add_argument("--no-normalise", action="store_true", help="ablation: world-frame metres, no heading/speed normalisation")
+    g.add_argument(
+        "--no-gate", action="store_true", help="never fall back to the extrapolation for out-of-range speeds"
+    )
+    g.add_argument(
+        "--no-residual", action="store_true", help="learn positions directly, not the residual over extrapolation"
+    )
+    g.add_argument(
+        "--no-normalise", action="store_true", help="ablation: world-frame metres, no heading/speed normalisation"
+    )
 
 
 def _esn_params(args: argparse.Namespace) -> dict[str, Any]:
@@ -76,8 +93,9 @@ def _esn_params(args: argparse.Namespace) -> dict[str, Any]:
 def _load(args: argparse.Namespace, users: list[str] | None):
     from gcs.data.sources import load_windows
 
-    w, summary = load_windows(args.data, users, step_s=args.step_s, history_steps=args.history,
-                              horizon_steps=args.horizon, stride=args.stride)
+    w, summary = load_windows(
+        args.data, users, step_s=args.step_s, history_steps=args.history, horizon_steps=args.horizon, stride=args.stride
+    )
     print(summary + f"; {len(w)} windows of {args.history}+{args.horizon} steps", file=sys.stderr)
     return w
 
@@ -134,14 +152,30 @@ def cmd_train(args: argparse.Namespace) -> int:
     model.fit(tr.X_m, tr.Y_m, progress=not args.json)
     fit_s = time.perf_counter() - t0
     kal = KalmanCV(args.horizon, q_over_r=None).fit(tr.X_m, tr.Y_m)
-    meta = {"train_users": tr_u, "test_users": te_u if args.split != "chrono" else [], "split": args.split,
-            "train_windows": len(tr), "data": str(args.data), "fit_s": fit_s, "kalman_q_over_r": kal.q_over_r,
-            "step_s": args.step_s, "history_steps": args.history, "horizon_steps": args.horizon}
+    meta = {
+        "train_users": tr_u,
+        "test_users": te_u if args.split != "chrono" else [],
+        "split": args.split,
+        "train_windows": len(tr),
+        "data": str(args.data),
+        "fit_s": fit_s,
+        "kalman_q_over_r": kal.q_over_r,
+        "step_s": args.step_s,
+        "history_steps": args.history,
+        "horizon_steps": args.horizon,
+    }
     if args.split == "chrono":
         meta["chrono_cut_s"] = float(tr.t_end_s.max()) if len(tr) else None
     save_model(model, args.out, meta)
-    out = {"model": model.kind, "out": str(args.out), "train_users": tr_u, "test_users": meta["test_users"],
-           "windows": len(tr), "fit_s": round(fit_s, 3), "params": model.get_params()}
+    out = {
+        "model": model.kind,
+        "out": str(args.out),
+        "train_users": tr_u,
+        "test_users": meta["test_users"],
+        "windows": len(tr),
+        "fit_s": round(fit_s, 3),
+        "params": model.get_params(),
+    }
     if args.json:
         print(json.dumps(out))
     else:
@@ -174,8 +208,10 @@ def _eval_users(args: argparse.Namespace, meta: dict) -> list[str] | None:
     if given:
         overlap = sorted(set(given) & set(meta.get("train_users", [])))
         if overlap and meta.get("split") != "chrono":
-            print(f"warning: user(s) {','.join(overlap)} were used in training: their numbers are not held-out",
-                  file=sys.stderr)
+            print(
+                f"warning: user(s) {','.join(overlap)} were used in training: their numbers are not held-out",
+                file=sys.stderr,
+            )
         return given
     if meta.get("test_users"):
         return list(meta["test_users"])
@@ -183,14 +219,18 @@ def _eval_users(args: argparse.Namespace, meta: dict) -> list[str] | None:
 
 
 def _table(res: dict) -> str:
-    lines = [f"{res['windows']} windows ({100 * res.get('slow_fraction', 0):.0f}% slow < 2 m/s)",
-             f"{'model':10s} {'ADE m':>8s} {'FDE m':>8s} {'RMSE m':>8s} {'RMSE deg':>9s} {'ADE1min':>8s} {'ADE2.5':>8s}"
-             f" {'slow ADE':>9s} {'fast ADE':>9s}"]
+    lines = [
+        f"{res['windows']} windows ({100 * res.get('slow_fraction', 0):.0f}% slow < 2 m/s)",
+        f"{'model':10s} {'ADE m':>8s} {'FDE m':>8s} {'RMSE m':>8s} {'RMSE deg':>9s} {'ADE1min':>8s} {'ADE2.5':>8s}"
+        f" {'slow ADE':>9s} {'fast ADE':>9s}",
+    ]
     for name, m in res["models"].items():
         bh, bs = m["by_horizon"], m["by_speed"]
-        lines.append(f"{name:10s} {m['ade_m']:8.1f} {m['fde_m']:8.1f} {m['rmse_m']:8.1f} {m['rmse_deg']:9.5f} "
-                     f"{bh['1min']['ade_m']:8.1f} {bh['2.5min']['ade_m']:8.1f} "
-                     f"{bs.get('slow', {}).get('ade_m', float('nan')):9.1f} {bs.get('fast', {}).get('ade_m', float('nan')):9.1f}")
+        lines.append(
+            f"{name:10s} {m['ade_m']:8.1f} {m['fde_m']:8.1f} {m['rmse_m']:8.1f} {m['rmse_deg']:9.5f} "
+            f"{bh['1min']['ade_m']:8.1f} {bh['2.5min']['ade_m']:8.1f} "
+            f"{bs.get('slow', {}).get('ade_m', float('nan')):9.1f} {bs.get('fast', {}).get('ade_m', float('nan')):9.1f}"
+        )
     return "\n".join(lines)
 
 
@@ -245,7 +285,9 @@ def cmd_plot(args: argparse.Namespace) -> int:
             raise InputError(f"--index {idx}: out of range (0..{len(w) - 1})")
         plots.plot_lonlat(w, preds, idx, out / "lonlat.png")
         plots.plot_track(w, preds, idx, out / "track.png")
-        plots.plot_error_curves(w, {**preds, **{k: models[k].predict(w.X_m) for k in ("cv", "last")}}, out / "error_vs_lookahead.png")
+        plots.plot_error_curves(
+            w, {**preds, **{k: models[k].predict(w.X_m) for k in ("cv", "last")}}, out / "error_vs_lookahead.png"
+        )
         written += [out / "lonlat.png", out / "track.png", out / "error_vs_lookahead.png"]
     if not written:
         raise InputError("nothing to plot: give --model with --data, and/or --study")
@@ -268,15 +310,24 @@ def cmd_search(args: argparse.Namespace) -> int:
     if len(set(tr.ue_id.tolist())) < 2:
         raise InputError("the search needs at least 2 training users for its inner folds")
     base = {k: v for k, v in _esn_params(args).items() if k not in ("n_reservoir",)}
-    res = random_search(tr, n_trials=args.trials, n_reservoir=args.reservoir or 200, n_folds=args.folds, seed=args.seed,
-                        base=base, progress=not args.json)
+    res = random_search(
+        tr,
+        n_trials=args.trials,
+        n_reservoir=args.reservoir or 200,
+        n_folds=args.folds,
+        seed=args.seed,
+        base=base,
+        progress=not args.json,
+    )
     if args.json:
         print(json.dumps(res))
     else:
         print(f"{'ADE m':>8s} {'rho':>6s} {'leak':>6s} {'in':>6s} {'ema':>6s} {'ridge':>8s}")
         for t in res["trials"][:10]:
-            print(f"{t['ade_m']:8.1f} {t['spectral_radius']:6.3f} {t['leak_rate']:6.3f} {t['input_scaling']:6.3f} "
-                  f"{t['ema_beta']:6.3f} {t['ridge']:8.0e}")
+            print(
+                f"{t['ade_m']:8.1f} {t['spectral_radius']:6.3f} {t['leak_rate']:6.3f} {t['input_scaling']:6.3f} "
+                f"{t['ema_beta']:6.3f} {t['ridge']:8.0e}"
+            )
     return 0
 
 
@@ -292,13 +343,28 @@ def cmd_study(args: argparse.Namespace) -> int:
     w = _load(args, _users(args.users))
     params = _esn_params(args)
     users = sorted(set(w.ue_id.tolist()))
-    out: dict[str, Any] = {"sizes": sizes, "cv": args.cv, "windows": len(w), "esn": {}, "baselines": {}, "params": params}
+    out: dict[str, Any] = {
+        "sizes": sizes,
+        "cv": args.cv,
+        "windows": len(w),
+        "esn": {},
+        "baselines": {},
+        "params": params,
+    }
 
     def summary(m: dict, extra: dict | None = None) -> dict:
-        return {"ade_m": m["ade_m"], "fde_m": m["fde_m"], "rmse_m": m["rmse_m"], "rmse_deg": m["rmse_deg"],
-                "by_horizon": m["by_horizon"], "by_speed": {k: {kk: v[kk] for kk in ("windows", "ade_m", "fde_m", "rmse_m")}
-                                                               for k, v in m["by_speed"].items()},
-                "by_user": m.get("by_user", {}), **(extra or {})}
+        return {
+            "ade_m": m["ade_m"],
+            "fde_m": m["fde_m"],
+            "rmse_m": m["rmse_m"],
+            "rmse_deg": m["rmse_deg"],
+            "by_horizon": m["by_horizon"],
+            "by_speed": {
+                k: {kk: v[kk] for kk in ("windows", "ade_m", "fde_m", "rmse_m")} for k, v in m["by_speed"].items()
+            },
+            "by_user": m.get("by_user", {}),
+            **(extra or {}),
+        }
 
     if args.cv == "split":
         tr, te, tr_u, te_u = _split(w, args, "users")
@@ -318,11 +384,14 @@ def cmd_study(args: argparse.Namespace) -> int:
             t2 = time.perf_counter()
             r = evaluate_predictions({"esn": p}, te)["models"]["esn"]
             out["esn"][str(n)] = summary(r, {"fit_s": t1 - t0, "predict_s": t2 - t1})
-            print(f"N_x={n}: ADE {r['ade_m']:.1f} m, RMSE {r['rmse_deg']:.5f} deg, fit {t1 - t0:.1f} s", file=sys.stderr)
+            print(
+                f"N_x={n}: ADE {r['ade_m']:.1f} m, RMSE {r['rmse_deg']:.5f} deg, fit {t1 - t0:.1f} s", file=sys.stderr
+            )
     else:
         folds = user_folds(users, None if args.cv == "loo" else int(args.cv))
         out["folds"] = folds
         for n in sizes:
+
             def make(n=n):
                 d = default_baselines(args.horizon) if not out["baselines"] else {}
                 d["esn"] = EchoStateNetwork(**{**params, "n_reservoir": n})
@@ -341,47 +410,69 @@ def cmd_study(args: argparse.Namespace) -> int:
         rows = [(f"esn {n}", out["esn"][str(n)]) for n in sizes] + list(out["baselines"].items())
         for name, m in rows:
             bs = m["by_speed"]
-            print(f"{name:10s} {m['ade_m']:8.1f} {m['fde_m']:8.1f} {m['rmse_deg']:9.5f} "
-                  f"{bs.get('slow', {}).get('ade_m', float('nan')):9.1f} {bs.get('fast', {}).get('ade_m', float('nan')):9.1f}")
+            print(
+                f"{name:10s} {m['ade_m']:8.1f} {m['fde_m']:8.1f} {m['rmse_deg']:9.5f} "
+                f"{bs.get('slow', {}).get('ade_m', float('nan')):9.1f} {bs.get('fast', {}).get('ade_m', float('nan')):9.1f}"
+            )
     return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("predict", help="UE trajectory prediction: train, evaluate, plot, search (ESN and baselines)",
-                       description="Train and evaluate the Echo State Network trajectory predictor against baselines.",
-                       epilog="examples:\n  gcs predict train --data synthetic:60:4 --out esn.npz\n"
-                       "  gcs predict eval --model esn.npz --data synthetic:60:4 --json\n"
-                       "  gcs predict train --data ../shared/data/geolife --reservoir 1000 --out /tmp/geolife-esn.npz",
-                       formatter_class=_RAW)
+    p = sub.add_parser(
+        "predict",
+        help="UE trajectory prediction: train, evaluate, plot, search (ESN and baselines)",
+        description="Train and evaluate the Echo State Network trajectory predictor against baselines.",
+        epilog="examples:\n  gcs predict train --data synthetic:60:4 --out esn.npz\n"
+        "  gcs predict eval --model esn.npz --data synthetic:60:4 --json\n"
+        "  gcs predict train --data ../shared/data/geolife --reservoir 1000 --out /tmp/geolife-esn.npz",
+        formatter_class=_RAW,
+    )
     ps = p.add_subparsers(dest="predict_cmd", metavar="ACTION", required=True)
 
-    t = ps.add_parser("train", help="fit a predictor and save it as .npz", formatter_class=_RAW,
-                      epilog="examples:\n  gcs predict train --data synthetic --out esn.npz\n"
-                      "  gcs predict train --data ../shared/data/geolife --users 000,001,003,005,006,007 --reservoir 2000 --out /tmp/m.npz\n"
-                      "  gcs predict train --data ues.csv --model kalman --out kalman.npz")
+    t = ps.add_parser(
+        "train",
+        help="fit a predictor and save it as .npz",
+        formatter_class=_RAW,
+        epilog="examples:\n  gcs predict train --data synthetic --out esn.npz\n"
+        "  gcs predict train --data ../shared/data/geolife --users 000,001,003,005,006,007 --reservoir 2000 --out /tmp/m.npz\n"
+        "  gcs predict train --data ues.csv --model kalman --out kalman.npz",
+    )
     _data_args(t)
     _esn_args(t)
-    t.add_argument("--model", default="esn", choices=["esn", "cv", "kalman", "last"], help="predictor kind (default esn)")
+    t.add_argument(
+        "--model", default="esn", choices=["esn", "cv", "kalman", "last"], help="predictor kind (default esn)"
+    )
     t.add_argument("--cv-window", type=int, default=10, help="constant-velocity window in steps (--model cv)")
-    t.add_argument("--split", default="users", choices=["users", "chrono", "none"],
-                   help="without --users: hold out 25%% of users (default), the last 25%% of time, or nothing")
+    t.add_argument(
+        "--split",
+        default="users",
+        choices=["users", "chrono", "none"],
+        help="without --users: hold out 25%% of users (default), the last 25%% of time, or nothing",
+    )
     t.add_argument("--test-fraction", type=float, default=0.25)
     t.add_argument("--out", required=True, help="model file to write (.npz)")
     t.set_defaults(func=cmd_train)
 
-    e = ps.add_parser("eval", help="score a model and every baseline side by side", formatter_class=_RAW,
-                      epilog="examples:\n  gcs predict eval --model esn.npz --data synthetic:60:4:1\n"
-                      "  gcs predict eval --model /tmp/m.npz --data ../shared/data/geolife --users 002,004 --json\n"
-                      "  gcs predict eval --model cv --data ues.csv\n"
-                      "Without --users the model file's held-out users are used.")
+    e = ps.add_parser(
+        "eval",
+        help="score a model and every baseline side by side",
+        formatter_class=_RAW,
+        epilog="examples:\n  gcs predict eval --model esn.npz --data synthetic:60:4:1\n"
+        "  gcs predict eval --model /tmp/m.npz --data ../shared/data/geolife --users 002,004 --json\n"
+        "  gcs predict eval --model cv --data ues.csv\n"
+        "Without --users the model file's held-out users are used.",
+    )
     _data_args(e)
     e.add_argument("--model", required=True, help="model .npz, or a baseline spec: cv, cv:WINDOW, last, kalman")
     e.set_defaults(func=cmd_eval)
 
-    pl = ps.add_parser("plot", help="write PNG figures (lon/lat vs step, track, error curves, size study)",
-                       formatter_class=_RAW,
-                       epilog="examples:\n  gcs predict plot --model esn.npz --data synthetic:60:4:1 --out-dir figs\n"
-                       "  gcs predict plot --study study.json --out-dir figs")
+    pl = ps.add_parser(
+        "plot",
+        help="write PNG figures (lon/lat vs step, track, error curves, size study)",
+        formatter_class=_RAW,
+        epilog="examples:\n  gcs predict plot --model esn.npz --data synthetic:60:4:1 --out-dir figs\n"
+        "  gcs predict plot --study study.json --out-dir figs",
+    )
     _data_args(pl, required=False)
     pl.add_argument("--model", help="model .npz or baseline spec")
     pl.add_argument("--study", help="JSON written by 'gcs predict study --json' (error vs reservoir size)")
@@ -389,9 +480,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     pl.add_argument("--out-dir", default=".", help="folder for the PNG files")
     pl.set_defaults(func=cmd_plot)
 
-    s = ps.add_parser("search", help="random hyper-parameter search on training users (inner user folds)",
-                      formatter_class=_RAW,
-                      epilog="example:\n  gcs predict search --data ../shared/data/geolife --trials 16 --reservoir 200 --stride 20")
+    s = ps.add_parser(
+        "search",
+        help="random hyper-parameter search on training users (inner user folds)",
+        formatter_class=_RAW,
+        epilog="example:\n  gcs predict search --data ../shared/data/geolife --trials 16 --reservoir 200 --stride 20",
+    )
     _data_args(s)
     _esn_args(s)
     s.add_argument("--trials", type=int, default=16)
@@ -399,10 +493,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--test-fraction", type=float, default=0.25)
     s.set_defaults(func=cmd_search)
 
-    st = ps.add_parser("study", help="reservoir-size study and leave-users-out evaluation (paper Figs. 7-8)",
-                       formatter_class=_RAW,
-                       epilog="examples:\n  gcs predict study --data ../shared/data/geolife --sizes 500,1000,2000,3000,5000 --json > study.json\n"
-                       "  gcs predict study --data ../shared/data/geolife --sizes 500 --cv loo")
+    st = ps.add_parser(
+        "study",
+        help="reservoir-size study and leave-users-out evaluation (paper Figs. 7-8)",
+        formatter_class=_RAW,
+        epilog="examples:\n  gcs predict study --data ../shared/data/geolife --sizes 500,1000,2000,3000,5000 --json > study.json\n"
+        "  gcs predict study --data ../shared/data/geolife --sizes 500 --cv loo",
+    )
     _data_args(st)
     _esn_args(st)
     st.add_argument("--sizes", default="500,1000,2000", help="comma-separated N_x values")

@@ -17,12 +17,18 @@ A log cut short by a crash is reported as far as it goes (marked INCOMPLETE).
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("report", help="summarise a flight log: distance, energy, coverage vs the reactive baseline",
-                       description="Summarise a gcs flight log (JSON lines).", epilog=EPILOG,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "report",
+        help="summarise a flight log: distance, energy, coverage vs the reactive baseline",
+        description="Summarise a gcs flight log (JSON lines).",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("log", help="flight log written by gcs fly / gcs demo")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
-    p.add_argument("--plot", metavar="OUT.png", default=None, help="also write coverage over time as a PNG (needs matplotlib)")
+    p.add_argument(
+        "--plot", metavar="OUT.png", default=None, help="also write coverage over time as a PNG (needs matplotlib)"
+    )
     p.set_defaults(func=main)
 
 

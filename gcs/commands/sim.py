@@ -34,16 +34,27 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--count", type=int, default=None, help="number of vehicles (default 1)")
     src.add_argument("--fleet", metavar="FLEET.yaml", help="take vehicles from a fleet file")
     p.add_argument("--base-port", type=int, default=14540, help="ground port of vehicle 0 (default 14540)")
-    p.add_argument("--home", default="47.397742,8.545594,488.0", metavar="LAT,LON,ALT_AMSL",
-                   help="home of vehicle 0 (default PX4 SITL's Zurich home)")
+    p.add_argument(
+        "--home",
+        default="47.397742,8.545594,488.0",
+        metavar="LAT,LON,ALT_AMSL",
+        help="home of vehicle 0 (default PX4 SITL's Zurich home)",
+    )
     p.add_argument("--spread", type=float, default=5.0, metavar="M", help="metres between homes, eastward (default 5)")
     p.add_argument("--time-scale", type=float, default=1.0, help="simulated seconds per wall second (default 1)")
-    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter on every vehicle")
-    p.add_argument("--rates", choices=("normal", "onboard"), default="normal",
-                   help="PX4 mavlink-mode default stream rates: normal (GCS link, ~31 msg/s) or onboard "
-                        "(PX4 SITL's 14540 API link, ~222 msg/s; ticks at 100 Hz)")
-    p.add_argument("--tick-hz", type=float, default=None,
-                   help="physics/stream tick rate (default 50, 100 with --rates onboard)")
+    p.add_argument(
+        "--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter on every vehicle"
+    )
+    p.add_argument(
+        "--rates",
+        choices=("normal", "onboard"),
+        default="normal",
+        help="PX4 mavlink-mode default stream rates: normal (GCS link, ~31 msg/s) or onboard "
+        "(PX4 SITL's 14540 API link, ~222 msg/s; ticks at 100 Hz)",
+    )
+    p.add_argument(
+        "--tick-hz", type=float, default=None, help="physics/stream tick rate (default 50, 100 with --rates onboard)"
+    )
     p.add_argument("--log-commands", action="store_true", help="print every command received and its result")
     from sitl.faults import add_fault_arguments
 
@@ -99,8 +110,13 @@ def build_configs(args: argparse.Namespace) -> list:
         if not 1024 <= args.base_port <= 65535 - count:
             raise InputError(f"--base-port: {args.base_port} leaves no room for {count} ports")
         lat, lon, alt = _parse_home(args.home)
-        cfgs = specs_from_homes(spread_homes(lat, lon, alt, count, args.spread), args.base_port, faults=faults,
-                                params=params, log_commands=args.log_commands)
+        cfgs = specs_from_homes(
+            spread_homes(lat, lon, alt, count, args.spread),
+            args.base_port,
+            faults=faults,
+            params=params,
+            log_commands=args.log_commands,
+        )
     for c in cfgs:
         c.log_commands = args.log_commands
         c.rates = args.rates
@@ -123,8 +139,12 @@ def run(args: argparse.Namespace) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, stop.set)
         for c in cfgs:
-            print(f"vehicle sysid {c.system_id}: home {c.home_lat_deg:.6f},{c.home_lon_deg:.6f},{c.home_alt_amsl_m:.1f} "
-                  f"-> udp 127.0.0.1:{c.port}  (MAVSDK: udpin://0.0.0.0:{c.port})", file=sys.stderr, flush=True)
+            print(
+                f"vehicle sysid {c.system_id}: home {c.home_lat_deg:.6f},{c.home_lon_deg:.6f},{c.home_alt_amsl_m:.1f} "
+                f"-> udp 127.0.0.1:{c.port}  (MAVSDK: udpin://0.0.0.0:{c.port})",
+                file=sys.stderr,
+                flush=True,
+            )
         print(f"simulating {len(cfgs)} vehicle(s); Ctrl-C to stop", file=sys.stderr, flush=True)
         await run_fleet(cfgs, time_scale=args.time_scale, tick_hz=tick_hz, stop=stop)
         print("stopped", file=sys.stderr, flush=True)

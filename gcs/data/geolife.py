@@ -24,7 +24,7 @@ from gcs.errors import InputError
 BEIJING_BBOX: tuple[float, float, float, float] = (39.4, 41.1, 115.4, 117.6)
 
 _HEADER_LINES = 6
-_EPOCH_1899 = _dt.datetime(1899, 12, 30, tzinfo=_dt.timezone.utc).timestamp()
+_EPOCH_1899 = _dt.datetime(1899, 12, 30, tzinfo=_dt.UTC).timestamp()
 
 
 @dataclass
@@ -42,8 +42,9 @@ class GeoLifeSummary:
         """One line for stderr: ``geolife: 78 files, 8 users, 108044 fixes kept, 12 dropped (corrupt 3, ...)``."""
         drops = ", ".join(f"{k} {v}" for k, v in sorted(self.dropped.items()) if v)
         total = sum(self.dropped.values())
-        return (f"geolife: {self.files} files, {len(self.users)} users, {self.kept} fixes kept, "
-                f"{total} dropped" + (f" ({drops})" if drops else ""))
+        return f"geolife: {self.files} files, {len(self.users)} users, {self.kept} fixes kept, {total} dropped" + (
+            f" ({drops})" if drops else ""
+        )
 
 
 def _parse_time(days: str, date: str, clock: str) -> float:
@@ -53,8 +54,9 @@ def _parse_time(days: str, date: str, clock: str) -> float:
         return _EPOCH_1899 + float(days) * 86400.0  # the days column carries the same instant
 
 
-def read_plt(path: Path, bbox: tuple[float, float, float, float] | None = BEIJING_BBOX,
-             summary: GeoLifeSummary | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def read_plt(
+    path: Path, bbox: tuple[float, float, float, float] | None = BEIJING_BBOX, summary: GeoLifeSummary | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Fixes ``(t_s, lat_deg, lon_deg)`` of one PLT file, in file order, with bad fixes dropped and counted.
 
     A fix is dropped as ``corrupt`` (unparsable or wrong field count), ``bad_coordinate``
@@ -115,8 +117,8 @@ def read_labels(path: Path) -> list[tuple[float, float, str]]:
         if len(parts) != 3:
             continue
         try:
-            a = _dt.datetime.strptime(parts[0], fmt).replace(tzinfo=_dt.timezone.utc).timestamp()
-            b = _dt.datetime.strptime(parts[1], fmt).replace(tzinfo=_dt.timezone.utc).timestamp()
+            a = _dt.datetime.strptime(parts[0], fmt).replace(tzinfo=_dt.UTC).timestamp()
+            b = _dt.datetime.strptime(parts[1], fmt).replace(tzinfo=_dt.UTC).timestamp()
         except ValueError:
             continue
         out.append((a, b, parts[2].strip()))
@@ -130,8 +132,9 @@ def _user_dirs(root: Path) -> list[Path]:
     return sorted(p for p in base.iterdir() if p.is_dir() and (p / "Trajectory").is_dir())
 
 
-def load_geolife(root: str | Path, users: list[str] | None = None,
-                 bbox: tuple[float, float, float, float] | None = BEIJING_BBOX) -> tuple[Trajectories, GeoLifeSummary]:
+def load_geolife(
+    root: str | Path, users: list[str] | None = None, bbox: tuple[float, float, float, float] | None = BEIJING_BBOX
+) -> tuple[Trajectories, GeoLifeSummary]:
     """All fixes under a GeoLife root (the folder holding ``Data/``, ``Data/`` itself, or one user folder).
 
     The UE id is the user folder name. Files of one user are merged in time order;
@@ -177,7 +180,11 @@ def load_geolife(root: str | Path, users: list[str] | None = None,
         cols["mode"].append(mode.astype(str))
     if not cols["t"] or sum(a.size for a in cols["t"]) == 0:
         raise InputError(f"{root}: no usable trajectories ({summary.line()})")
-    traj = Trajectories.from_arrays(np.concatenate(cols["ue"]), np.concatenate(cols["t"]),
-                                    np.concatenate(cols["lat"]), np.concatenate(cols["lon"]),
-                                    np.concatenate(cols["mode"]))
+    traj = Trajectories.from_arrays(
+        np.concatenate(cols["ue"]),
+        np.concatenate(cols["t"]),
+        np.concatenate(cols["lat"]),
+        np.concatenate(cols["lon"]),
+        np.concatenate(cols["mode"]),
+    )
     return traj, summary

@@ -36,8 +36,13 @@ class Track:
         return self.t0_s + self.step_s * np.arange(len(self))
 
 
-def split_points(t_s: NDArray[np.float64], lat_deg: NDArray[np.float64], lon_deg: NDArray[np.float64],
-                 max_gap_s: float, max_speed_mps: float) -> NDArray[np.int64]:
+def split_points(
+    t_s: NDArray[np.float64],
+    lat_deg: NDArray[np.float64],
+    lon_deg: NDArray[np.float64],
+    max_gap_s: float,
+    max_speed_mps: float,
+) -> NDArray[np.int64]:
     """Indices ``i`` where a new segment starts at fix ``i`` (a gap or an impossible jump before it)."""
     if t_s.size < 2:
         return np.zeros(0, dtype=np.int64)
@@ -47,8 +52,9 @@ def split_points(t_s: NDArray[np.float64], lat_deg: NDArray[np.float64], lon_deg
     return np.flatnonzero(cut) + 1
 
 
-def resample(traj: Trajectories, step_s: float = 3.0, max_gap_s: float = 60.0, max_speed_mps: float = 70.0,
-             min_steps: int = 2) -> list[Track]:
+def resample(
+    traj: Trajectories, step_s: float = 3.0, max_gap_s: float = 60.0, max_speed_mps: float = 70.0, min_steps: int = 2
+) -> list[Track]:
     """Uniform :class:`Track` segments of every UE (segments shorter than ``min_steps`` are dropped)."""
     if step_s <= 0:
         raise ValueError(f"step_s must be > 0, got {step_s}")
@@ -64,5 +70,7 @@ def resample(traj: Trajectories, step_s: float = 3.0, max_gap_s: float = 60.0, m
             if n < min_steps:
                 continue
             grid = ts[0] + step_s * np.arange(n)
-            tracks.append(Track(ue, float(ts[0]), float(step_s), np.interp(grid, ts, lat[a:b]), np.interp(grid, ts, lon[a:b])))
+            tracks.append(
+                Track(ue, float(ts[0]), float(step_s), np.interp(grid, ts, lat[a:b]), np.interp(grid, ts, lon[a:b]))
+            )
     return tracks

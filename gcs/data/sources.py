@@ -52,13 +52,23 @@ def load_trajectories(spec: str, users: list[str] | None = None) -> Loaded:
             if len(traj) == 0:
                 raise InputError(f"{path}: none of the users {', '.join(users)} is in the file")
         drops = ", ".join(f"{k} {v}" for k, v in sorted(skipped.items()))
-        return Loaded(traj, f"csv: {len(traj.ue_ids)} UEs, {len(traj)} fixes kept, {sum(skipped.values())} rows skipped"
-                      + (f" ({drops})" if drops else ""))
+        return Loaded(
+            traj,
+            f"csv: {len(traj.ue_ids)} UEs, {len(traj)} fixes kept, {sum(skipped.values())} rows skipped"
+            + (f" ({drops})" if drops else ""),
+        )
     raise InputError(f"--data {spec!r}: no such file or directory (give a GeoLife folder, a CSV file or 'synthetic')")
 
 
-def load_windows(spec: str, users: list[str] | None = None, step_s: float = 3.0, history_steps: int = 300,
-                 horizon_steps: int = 100, stride: int = 10, max_gap_s: float = 60.0) -> tuple[Windows, str]:
+def load_windows(
+    spec: str,
+    users: list[str] | None = None,
+    step_s: float = 3.0,
+    history_steps: int = 300,
+    horizon_steps: int = 100,
+    stride: int = 10,
+    max_gap_s: float = 60.0,
+) -> tuple[Windows, str]:
     """Windows of ``spec`` (see :func:`load_trajectories`) and the data summary line."""
     loaded = load_trajectories(spec, users)
     tracks = resample(loaded.traj, step_s=step_s, max_gap_s=max_gap_s, min_steps=history_steps + horizon_steps)

@@ -80,7 +80,9 @@ def _gauss_markov(n: int, steps: int, dt: float, half: float, rng: np.random.Gen
     return out
 
 
-def _vehicles(n: int, steps: int, dt: float, half: float, rng: np.random.Generator, block_m: float = 200.0) -> NDArray[np.float64]:
+def _vehicles(
+    n: int, steps: int, dt: float, half: float, rng: np.random.Generator, block_m: float = 200.0
+) -> NDArray[np.float64]:
     dirs = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
     lim = np.floor(half / block_m)
     node = rng.integers(-lim, lim + 1, (n, 2)).astype(float)
@@ -114,9 +116,18 @@ def _vehicles(n: int, steps: int, dt: float, half: float, rng: np.random.Generat
 _KINDS = {"walker": _walkers, "gauss_markov": _gauss_markov, "vehicle": _vehicles}
 
 
-def generate(n_ues: int, duration_s: float, step_s: float = 3.0, center_lat: float = 39.9845, center_lon: float = 116.3160,
-             seed: int = 0, mix: tuple[tuple[str, float], ...] = DEFAULT_MIX, area_m: float = 3000.0,
-             noise_m: float = 2.0, t0_s: float = T0_S) -> Trajectories:
+def generate(
+    n_ues: int,
+    duration_s: float,
+    step_s: float = 3.0,
+    center_lat: float = 39.9845,
+    center_lon: float = 116.3160,
+    seed: int = 0,
+    mix: tuple[tuple[str, float], ...] = DEFAULT_MIX,
+    area_m: float = 3000.0,
+    noise_m: float = 2.0,
+    t0_s: float = T0_S,
+) -> Trajectories:
     """Fixes of ``n_ues`` synthetic UEs every ``step_s`` seconds for ``duration_s`` around (center_lat, center_lon).
 
     ``area_m`` is the side of the square they roam; ``noise_m`` the standard deviation of
@@ -145,5 +156,10 @@ def generate(n_ues: int, duration_s: float, step_s: float = 3.0, center_lat: flo
     lat, lon = frame.to_latlon(xy[..., 0], xy[..., 1])
     ue = np.array([f"syn-{i:04d}" for i in range(n_ues)])
     t = t0_s + step_s * np.arange(steps)
-    return Trajectories.from_arrays(np.broadcast_to(ue, (steps, n_ues)).ravel(), np.repeat(t, n_ues), lat.ravel(), lon.ravel(),
-                                    np.broadcast_to(np.array(kinds), (steps, n_ues)).ravel())
+    return Trajectories.from_arrays(
+        np.broadcast_to(ue, (steps, n_ues)).ravel(),
+        np.repeat(t, n_ues),
+        lat.ravel(),
+        lon.ravel(),
+        np.broadcast_to(np.array(kinds), (steps, n_ues)).ravel(),
+    )

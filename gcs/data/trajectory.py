@@ -7,8 +7,8 @@ shape whatever the source.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Iterator
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -36,7 +36,7 @@ class Trajectories:
         lat_deg: ArrayLike,
         lon_deg: ArrayLike,
         mode: ArrayLike | None = None,
-    ) -> "Trajectories":
+    ) -> Trajectories:
         ue = np.asarray(ue_id).astype(str)
         t = np.asarray(t_s, dtype=float).ravel()
         lat = np.asarray(lat_deg, dtype=float).ravel()
@@ -64,8 +64,13 @@ class Trajectories:
         for s, e in zip(starts, ends):
             yield str(self.ue_id[s]), slice(int(s), int(e))
 
-    def select(self, ue_ids: list[str] | set[str]) -> "Trajectories":
+    def select(self, ue_ids: list[str] | set[str]) -> Trajectories:
         """Only the rows of the given UEs."""
         keep = np.isin(self.ue_id, np.asarray(sorted(ue_ids), dtype=str))
-        return Trajectories(self.ue_id[keep], self.t_s[keep], self.lat_deg[keep], self.lon_deg[keep],
-                            None if self.mode is None else self.mode[keep])
+        return Trajectories(
+            self.ue_id[keep],
+            self.t_s[keep],
+            self.lat_deg[keep],
+            self.lon_deg[keep],
+            None if self.mode is None else self.mode[keep],
+        )

@@ -36,9 +36,16 @@ class Windows:
     def __len__(self) -> int:
         return int(self.X_m.shape[0])
 
-    def subset(self, mask: NDArray[np.bool_] | NDArray[np.int64]) -> "Windows":
-        return Windows(self.X_m[mask], self.Y_m[mask], self.origin_xy_m[mask], self.ue_id[mask],
-                       self.t_end_s[mask], self.step_s, self.frame)
+    def subset(self, mask: NDArray[np.bool_] | NDArray[np.int64]) -> Windows:
+        return Windows(
+            self.X_m[mask],
+            self.Y_m[mask],
+            self.origin_xy_m[mask],
+            self.ue_id[mask],
+            self.t_end_s[mask],
+            self.step_s,
+            self.frame,
+        )
 
     def to_latlon(self, rel_xy_m: NDArray[np.float64]) -> NDArray[np.float64]:
         """(n, steps, 2) window-relative metres -> (n, steps, 2) ``(lat, lon)`` degrees."""
@@ -46,18 +53,29 @@ class Windows:
         return self.frame.points_latlon(absolute.reshape(-1, 2)).reshape(absolute.shape)
 
 
-def make_windows(tracks: list[Track], history_steps: int = 300, horizon_steps: int = 100, stride: int = 10,
-                 frame: LocalFrame | None = None) -> Windows:
+def make_windows(
+    tracks: list[Track],
+    history_steps: int = 300,
+    horizon_steps: int = 100,
+    stride: int = 10,
+    frame: LocalFrame | None = None,
+) -> Windows:
     """Every ``stride``-th (history, future) window that fits inside one track."""
     if history_steps < 2 or horizon_steps < 1 or stride < 1:
-        raise ValueError(f"need history_steps >= 2, horizon_steps >= 1, stride >= 1; got {history_steps}, {horizon_steps}, {stride}")
+        raise ValueError(
+            f"need history_steps >= 2, horizon_steps >= 1, stride >= 1; got {history_steps}, {horizon_steps}, {stride}"
+        )
     total = history_steps + horizon_steps
     usable = [tk for tk in tracks if len(tk) >= total]
     if not usable:
-        raise InputError(f"no track is long enough for a {history_steps}+{horizon_steps} step window "
-                         f"({len(tracks)} tracks, longest {max((len(t) for t in tracks), default=0)} steps)")
+        raise InputError(
+            f"no track is long enough for a {history_steps}+{horizon_steps} step window "
+            f"({len(tracks)} tracks, longest {max((len(t) for t in tracks), default=0)} steps)"
+        )
     if frame is None:
-        frame = LocalFrame.around(np.concatenate([t.lat_deg for t in usable]), np.concatenate([t.lon_deg for t in usable]))
+        frame = LocalFrame.around(
+            np.concatenate([t.lat_deg for t in usable]), np.concatenate([t.lon_deg for t in usable])
+        )
     xs, ys, org, ues, tend = [], [], [], [], []
     for tk in usable:
         xy = frame.points_xy(tk.lat_deg, tk.lon_deg)
@@ -71,8 +89,15 @@ def make_windows(tracks: list[Track], history_steps: int = 300, horizon_steps: i
         org.append(o)
         ues.append(np.full(starts.size, tk.ue_id))
         tend.append(tk.t0_s + tk.step_s * (starts + history_steps - 1))
-    return Windows(np.concatenate(xs), np.concatenate(ys), np.concatenate(org), np.concatenate(ues).astype(str),
-                   np.concatenate(tend), float(usable[0].step_s), frame)
+    return Windows(
+        np.concatenate(xs),
+        np.concatenate(ys),
+        np.concatenate(org),
+        np.concatenate(ues).astype(str),
+        np.concatenate(tend),
+        float(usable[0].step_s),
+        frame,
+    )
 
 
 def split_users(users: list[str], test_fraction: float = 0.25, seed: int = 0) -> tuple[list[str], list[str]]:
@@ -86,7 +111,9 @@ def split_users(users: list[str], test_fraction: float = 0.25, seed: int = 0) ->
     return sorted(perm[n_test:]), sorted(perm[:n_test])
 
 
-def chronological_split(w: Windows, test_fraction: float = 0.25, history_steps: int | None = None) -> tuple[Windows, Windows]:
+def chronological_split(
+    w: Windows, test_fraction: float = 0.25, history_steps: int | None = None
+) -> tuple[Windows, Windows]:
     """Train on windows whose future ends before a cut instant, test on windows whose history starts after it."""
     hist = w.X_m.shape[1] if history_steps is None else history_steps
     fut = w.Y_m.shape[1]

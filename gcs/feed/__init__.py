@@ -5,8 +5,6 @@
 
 from __future__ import annotations
 
-import math
-
 from ..config import Fleet
 from ..errors import InputError
 from .base import BadFix, Collector, DropCounter, Fix, FixFeed, Window, collect, parse_fix
@@ -14,12 +12,31 @@ from .replay import ReplayFeed, geolife_feed
 from .synthetic import SyntheticFeed
 from .udp import UdpFeed
 
-__all__ = ["BadFix", "Collector", "DropCounter", "Fix", "FixFeed", "ReplayFeed", "SyntheticFeed", "UdpFeed",
-           "Window", "collect", "open_feed", "parse_fix"]
+__all__ = [
+    "BadFix",
+    "Collector",
+    "DropCounter",
+    "Fix",
+    "FixFeed",
+    "ReplayFeed",
+    "SyntheticFeed",
+    "UdpFeed",
+    "Window",
+    "collect",
+    "open_feed",
+    "parse_fix",
+]
 
 
-def open_feed(fleet: Fleet, duration_s: float, *, kind: str | None = None, path: str | None = None,
-              speedup: float | None = None, bind: str | None = None) -> FixFeed:
+def open_feed(
+    fleet: Fleet,
+    duration_s: float,
+    *,
+    kind: str | None = None,
+    path: str | None = None,
+    speedup: float | None = None,
+    bind: str | None = None,
+) -> FixFeed:
     """The feed of ``fleet.feed``, with command-line overrides; ``speedup=inf`` replays as fast as consumed."""
     cfg = fleet.feed
     kind = kind or cfg.kind
@@ -47,6 +64,3 @@ def parse_feed_arg(text: str) -> tuple[str, str | None]:
     if kind not in ("synthetic", "csv", "geolife", "udp"):
         raise InputError(f"--feed: unknown kind {kind!r}; expected synthetic, csv:PATH, geolife:DIR or udp[:HOST:PORT]")
     return kind, (rest or None)
-
-
-INF = math.inf

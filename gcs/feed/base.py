@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import math
 from collections import Counter, deque
+from collections.abc import AsyncIterator, Mapping
 from dataclasses import dataclass, field
-from typing import Any, AsyncIterator, Mapping
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -108,10 +109,6 @@ class DropCounter:
         self.accepted += 1
         return fix
 
-    @property
-    def dropped_total(self) -> int:
-        return int(sum(self.dropped.values()))
-
     def as_dict(self) -> dict[str, Any]:
         return {"received": self.received, "accepted": self.accepted, "dropped": dict(sorted(self.dropped.items()))}
 
@@ -171,7 +168,7 @@ class Window:
             return np.zeros(self.n_ues, dtype=bool)
         return np.isfinite(self.lat[:, -1])
 
-    def filled(self) -> "Window":
+    def filled(self) -> Window:
         """Only the present UEs, with gaps filled by the nearest earlier (or, at the start, later) sample.
 
         A UE that joined mid-window is taken as standing still before its first
@@ -198,7 +195,7 @@ class Window:
         keep = self.present()
         return np.column_stack([self.lat[keep, -1], self.lon[keep, -1]])
 
-    def since(self, t_s: float) -> "Window":
+    def since(self, t_s: float) -> Window:
         """The samples strictly after feed time ``t_s`` (what the log keeps per period)."""
         sel = self.t_s > t_s
         return Window(self.ue_ids, self.t_s[sel], self.lat[:, sel], self.lon[:, sel])
@@ -213,7 +210,9 @@ class Collector:
     pulling a UAV-BS after it.
     """
 
-    def __init__(self, interval_s: float, window_s: float, stale_s: float | None = None, t0: float | None = None) -> None:
+    def __init__(
+        self, interval_s: float, window_s: float, stale_s: float | None = None, t0: float | None = None
+    ) -> None:
         if interval_s <= 0 or window_s <= 0:
             raise ValueError(f"interval_s and window_s must be positive, got {interval_s}, {window_s}")
         self.interval_s = float(interval_s)

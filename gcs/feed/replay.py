@@ -16,8 +16,9 @@ from __future__ import annotations
 import asyncio
 import csv
 import math
+from collections.abc import AsyncIterator, Iterable
 from pathlib import Path
-from typing import Any, AsyncIterator, Iterable
+from typing import Any
 
 import numpy as np
 
@@ -30,7 +31,9 @@ class ReplayFeed(FixFeed):
 
     name = "replay"
 
-    def __init__(self, fixes: Iterable[Fix], speedup: float = 1.0, counter: DropCounter | None = None, source: str = "") -> None:
+    def __init__(
+        self, fixes: Iterable[Fix], speedup: float = 1.0, counter: DropCounter | None = None, source: str = ""
+    ) -> None:
         super().__init__()
         if counter is not None:
             self.counter = counter
@@ -45,14 +48,14 @@ class ReplayFeed(FixFeed):
         self.counter.accepted = 0
 
     @classmethod
-    def from_records(cls, records: Iterable[Any], speedup: float = 1.0, source: str = "") -> "ReplayFeed":
+    def from_records(cls, records: Iterable[Any], speedup: float = 1.0, source: str = "") -> ReplayFeed:
         """Validate raw records (mappings) in their recorded order; bad ones are counted and skipped."""
         counter = DropCounter()
         fixes = [f for f in (counter.admit(r) for r in records) if f is not None]
         return cls(fixes, speedup, counter, source)
 
     @classmethod
-    def from_csv(cls, path: str | Path, speedup: float = 1.0) -> "ReplayFeed":
+    def from_csv(cls, path: str | Path, speedup: float = 1.0) -> ReplayFeed:
         """A ``ue_id,t,lat,lon`` CSV (the project's interchange format); garbage rows are counted."""
         path = Path(path)
         try:
@@ -65,14 +68,20 @@ class ReplayFeed(FixFeed):
             if header is None:
                 raise InputError(f"{path}: empty file, expected a header ue_id,t,lat,lon")
             cols = [h.strip().lower() for h in header]
-            missing = [c for c in ("t", "lat", "lon") if c not in cols] + ([] if any(c in cols for c in ("ue_id", "id")) else ["ue_id"])
+            missing = [c for c in ("t", "lat", "lon") if c not in cols] + (
+                [] if any(c in cols for c in ("ue_id", "id")) else ["ue_id"]
+            )
             if missing:
                 raise InputError(f"{path}: header: missing column(s) {', '.join(missing)}; expected ue_id,t,lat,lon")
-            records = (dict(zip(cols, (v.strip() for v in row))) if len(row) == len(cols) else {"_short": True} for row in reader if row)
+            records = (
+                dict(zip(cols, (v.strip() for v in row))) if len(row) == len(cols) else {"_short": True}
+                for row in reader
+                if row
+            )
             return cls.from_records(records, speedup, str(path))
 
     @classmethod
-    def from_trajectories(cls, traj: Any, speedup: float = 1.0, align: bool = False, source: str = "") -> "ReplayFeed":
+    def from_trajectories(cls, traj: Any, speedup: float = 1.0, align: bool = False, source: str = "") -> ReplayFeed:
         """From a :class:`gcs.data.trajectory.Trajectories`; ``align`` shifts each UE to start at the earliest start."""
         ue = np.asarray(traj.ue_id).astype(str)
         t = np.asarray(traj.t_s, dtype=float).copy()
@@ -80,7 +89,9 @@ class ReplayFeed(FixFeed):
             t0 = float(np.min(t))
             for _, sl in traj.groups():
                 t[sl] += t0 - t[sl].min()
-        records = ({"ue_id": u, "t": tt, "lat": la, "lon": lo} for u, tt, la, lo in zip(ue, t, traj.lat_deg, traj.lon_deg))
+        records = (
+            {"ue_id": u, "t": tt, "lat": la, "lon": lo} for u, tt, la, lo in zip(ue, t, traj.lat_deg, traj.lon_deg)
+        )
         return cls.from_records(records, speedup, source)
 
     async def __aiter__(self) -> AsyncIterator[Fix]:  # type: ignore[override]

@@ -28,13 +28,22 @@ class SyntheticFeed(ReplayFeed):
 
     name = "synthetic"
 
-    def __init__(self, fleet: Fleet, n_ues: int, duration_s: float, step_s: float, speedup: float = 1.0,
-                 seed: int = 0, area_m: float | None = None) -> None:
+    def __init__(
+        self,
+        fleet: Fleet,
+        n_ues: int,
+        duration_s: float,
+        step_s: float,
+        speedup: float = 1.0,
+        seed: int = 0,
+        area_m: float | None = None,
+    ) -> None:
         from ..data.synthetic import generate  # the prediction engineer's generator: one mobility model
 
         lat, lon, side = crowd_area(fleet)
-        traj = generate(n_ues, duration_s, step_s=step_s, center_lat=lat, center_lon=lon, seed=seed,
-                        area_m=area_m or side)
+        traj = generate(
+            n_ues, duration_s, step_s=step_s, center_lat=lat, center_lon=lon, seed=seed, area_m=area_m or side
+        )
         base = ReplayFeed.from_trajectories(traj, speedup, source=f"synthetic n={n_ues} seed={seed}")
         super().__init__(base.fixes, speedup, base.counter, base.source)
         self.n_ues, self.seed, self.step_s = n_ues, seed, step_s

@@ -12,7 +12,8 @@ from __future__ import annotations
 import asyncio
 import json
 import time
-from typing import Any, AsyncIterator
+from collections.abc import AsyncIterator
+from typing import Any
 
 from ..errors import InputError
 from .base import Fix, FixFeed
@@ -36,7 +37,7 @@ def parse_bind(bind: str) -> tuple[str, int]:
 
 
 class _Protocol(asyncio.DatagramProtocol):
-    def __init__(self, feed: "UdpFeed") -> None:
+    def __init__(self, feed: UdpFeed) -> None:
         self.feed = feed
 
     def datagram_received(self, data: bytes, addr: Any) -> None:  # noqa: D401 - asyncio callback
@@ -61,7 +62,9 @@ class UdpFeed(FixFeed):
             return
         loop = asyncio.get_running_loop()
         try:
-            transport, _ = await loop.create_datagram_endpoint(lambda: _Protocol(self), local_addr=(self.host, self.port))
+            transport, _ = await loop.create_datagram_endpoint(
+                lambda: _Protocol(self), local_addr=(self.host, self.port)
+            )
         except OSError as err:
             raise InputError(f"feed.bind: cannot listen on {self.host}:{self.port}: {err.strerror or err}") from None
         self._transport = transport  # type: ignore[assignment]

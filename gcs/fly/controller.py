@@ -27,10 +27,10 @@ from __future__ import annotations
 import asyncio
 import math
 import signal
-import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -86,10 +86,17 @@ class DryFleet:
         self.role = {v.id: Role.ACTIVE for v in fleet.vehicles}
 
     async def prepare(self) -> None:
-        self.log.write("preflight", mode="dry-run", vehicles={v.id: {"ok": True, "note": "dry-run: assumed ready at home"} for v in self.fleet.vehicles})
+        self.log.write(
+            "preflight",
+            mode="dry-run",
+            vehicles={v.id: {"ok": True, "note": "dry-run: assumed ready at home"} for v in self.fleet.vehicles},
+        )
 
     def views(self) -> list[View]:
-        return [View(v.id, *self.pos[v.id], v.home.lat, v.home.lon, self.battery[v.id], self.role[v.id]) for v in self.fleet.vehicles]
+        return [
+            View(v.id, *self.pos[v.id], v.home.lat, v.home.lon, self.battery[v.id], self.role[v.id])
+            for v in self.fleet.vehicles
+        ]
 
     async def send(self, moves: list[Move]) -> dict[str, CommandResult]:
         out = {}
@@ -109,7 +116,10 @@ class DryFleet:
         return []
 
     def states(self) -> dict[str, Any]:
-        return {k: {"lat": p[0], "lon": p[1], "battery_pct": self.battery[k], "role": self.role[k].value} for k, p in self.pos.items()}
+        return {
+            k: {"lat": p[0], "lon": p[1], "battery_pct": self.battery[k], "role": self.role[k].value}
+            for k, p in self.pos.items()
+        }
 
     async def exit(self, action: str) -> dict[str, Any]:
         return {}
@@ -139,20 +149,44 @@ class LiveFleet:
         except VehicleError as err:
             return {"ok": False, "failed": "connect", "note": str(err)}
         steps["connect"] = {"ok": True, "system_id": link.system_id, "autopilot": link.autopilot}
-        healthy = await link.wait_for(lambda t: t.health_ok and t.armable and math.isfinite(t.battery_pct) and math.isfinite(t.home_lat), to.connect_s)
+        healthy = await link.wait_for(
+            lambda t: t.health_ok and t.armable and math.isfinite(t.battery_pct) and math.isfinite(t.home_lat),
+            to.connect_s,
+        )
         tel = link.tel
         steps["health"] = {"ok": healthy, "health_ok": tel.health_ok, "armable": tel.armable}
         if not healthy:
-            return {**steps, "ok": False, "failed": "health", "note": f"{link.id}: not healthy/armable within {to.connect_s:g} s"}
+            return {
+                **steps,
+                "ok": False,
+                "failed": "health",
+                "note": f"{link.id}: not healthy/armable within {to.connect_s:g} s",
+            }
         home_off = float(distance_m(tel.home_lat, tel.home_lon, link.cfg.home.lat, link.cfg.home.lon))
-        steps["home"] = {"ok": True, "lat": tel.home_lat, "lon": tel.home_lon, "alt_amsl_m": tel.home_amsl_m, "offset_from_config_m": round(home_off, 1)}
+        steps["home"] = {
+            "ok": True,
+            "lat": tel.home_lat,
+            "lon": tel.home_lon,
+            "alt_amsl_m": tel.home_amsl_m,
+            "offset_from_config_m": round(home_off, 1),
+        }
         if tel.battery_pct < fleet.battery.min_start_pct:
-            return {**steps, "ok": False, "failed": "battery", "note": f"{link.id}: battery {tel.battery_pct:.0f}% below min_start_pct {fleet.battery.min_start_pct:g}%"}
+            return {
+                **steps,
+                "ok": False,
+                "failed": "battery",
+                "note": f"{link.id}: battery {tel.battery_pct:.0f}% below min_start_pct {fleet.battery.min_start_pct:g}%",
+            }
         steps["battery"] = {"ok": True, "pct": tel.battery_pct}
         fence = await link.upload_fence()
         steps["fence"] = fence.to_dict()
         if not fence.ok:
-            return {**steps, "ok": False, "failed": "fence", "note": f"{link.id}: geofence {fence.result}: {fence.detail}"}
+            return {
+                **steps,
+                "ok": False,
+                "failed": "fence",
+                "note": f"{link.id}: geofence {fence.result}: {fence.detail}",
+            }
         alt = await link.set_takeoff_altitude(fleet.altitude_m)
         steps["takeoff_altitude"] = alt.to_dict()
         arm = await link.arm()
@@ -164,14 +198,27 @@ class LiveFleet:
         if not tko.ok:
             return {**steps, "ok": False, "failed": "takeoff", "note": f"{link.id}: takeoff {tko.result} {tko.detail}"}
         # MIS_TAKEOFF_ALT may be lower than the fleet altitude: the placement's reposition climbs the rest.
-        up = await link.wait_for(lambda t: t.in_air and t.rel_alt_m >= 0.9 * min(fleet.altitude_m, max(alt_ok_m(alt, fleet), 1.0)), to.takeoff_s)
+        up = await link.wait_for(
+            lambda t: t.in_air and t.rel_alt_m >= 0.9 * min(fleet.altitude_m, max(alt_ok_m(alt, fleet), 1.0)),
+            to.takeoff_s,
+        )
         steps["airborne"] = {"ok": up, "rel_alt_m": link.tel.rel_alt_m}
         if not up:
-            return {**steps, "ok": False, "failed": "takeoff", "note": f"{link.id}: not airborne within {to.takeoff_s:g} s"}
+            return {
+                **steps,
+                "ok": False,
+                "failed": "takeoff",
+                "note": f"{link.id}: not airborne within {to.takeoff_s:g} s",
+            }
         return {**steps, "ok": True}
 
     async def prepare(self) -> None:
-        results = await each(self.links.values(), self._prepare_one, self.fleet.timeouts.connect_s * 2 + self.fleet.timeouts.takeoff_s + 30, "prepare")
+        results = await each(
+            self.links.values(),
+            self._prepare_one,
+            self.fleet.timeouts.connect_s * 2 + self.fleet.timeouts.takeoff_s + 30,
+            "prepare",
+        )
         out = {}
         for vid, r in results.items():
             if isinstance(r, CommandResult):
@@ -180,19 +227,34 @@ class LiveFleet:
             self.role[vid] = Role.ACTIVE if r.get("ok") else Role.GROUNDED
         self.log.write("preflight", mode="live", vehicles=out)
         if not any(role is Role.ACTIVE for role in self.role.values()):
-            raise InfeasibleError("no vehicle passed preflight: " + "; ".join(f"{k}: {v.get('note', v.get('failed'))}" for k, v in out.items()))
+            raise InfeasibleError(
+                "no vehicle passed preflight: "
+                + "; ".join(f"{k}: {v.get('note', v.get('failed'))}" for k, v in out.items())
+            )
 
     # -- state ---------------------------------------------------------------
     def views(self) -> list[View]:
         out = []
         for vid, link in self.links.items():
             t = link.tel
-            out.append(View(vid, t.lat, t.lon, t.home_lat if math.isfinite(t.home_lat) else link.cfg.home.lat,
-                            t.home_lon if math.isfinite(t.home_lon) else link.cfg.home.lon, t.battery_pct, self.role[vid]))
+            out.append(
+                View(
+                    vid,
+                    t.lat,
+                    t.lon,
+                    t.home_lat if math.isfinite(t.home_lat) else link.cfg.home.lat,
+                    t.home_lon if math.isfinite(t.home_lon) else link.cfg.home.lon,
+                    t.battery_pct,
+                    self.role[vid],
+                )
+            )
         return out
 
     def states(self) -> dict[str, Any]:
-        return {vid: {**link.tel.snapshot(), "role": self.role[vid].value, "busy_threads": link.busy_threads} for vid, link in self.links.items()}
+        return {
+            vid: {**link.tel.snapshot(), "role": self.role[vid].value, "busy_threads": link.busy_threads}
+            for vid, link in self.links.items()
+        }
 
     def tick(self, period: int, feed_t: float) -> list[dict[str, Any]]:
         """Safety watch, run often: link loss/return, low battery, wedged vehicles. Returns events to log."""
@@ -203,7 +265,9 @@ class LiveFleet:
                 continue
             if link.wedged:
                 self.role[vid] = Role.WEDGED
-                events.append({"uav": vid, "kind": "wedged", "detail": f"{link.busy_threads} MAVSDK calls never returned"})
+                events.append(
+                    {"uav": vid, "kind": "wedged", "detail": f"{link.busy_threads} MAVSDK calls never returned"}
+                )
                 continue
             if role is Role.ACTIVE and not link.link_ok():
                 self.role[vid] = Role.LOST
@@ -212,17 +276,28 @@ class LiveFleet:
             if role is Role.ACTIVE and not (tel.health_ok and tel.in_air):
                 self.role[vid] = Role.DEGRADED
                 why = "no valid global position (GPS lost)" if not tel.health_ok else "no longer airborne"
-                events.append({"uav": vid, "kind": "degraded", "detail": f"{why}: leaves the plan until healthy and airborne"})
+                events.append(
+                    {"uav": vid, "kind": "degraded", "detail": f"{why}: leaves the plan until healthy and airborne"}
+                )
                 continue
             if role in (Role.LOST, Role.DEGRADED):
                 if may_rejoin(link.link_ok(), tel.health_ok, tel.in_air, tel.battery_pct, self.fleet):
                     self.role[vid] = Role.ACTIVE
                     kind = "link_back" if role is Role.LOST else "recovered"
-                    events.append({"uav": vid, "kind": kind, "detail": "link up, healthy and airborne: rejoins the plan"})
+                    events.append(
+                        {"uav": vid, "kind": kind, "detail": "link up, healthy and airborne: rejoins the plan"}
+                    )
                 continue
             if battery_low(self.fleet, tel.battery_pct):
                 self.role[vid] = Role.RETURNING
-                events.append({"uav": vid, "kind": "low_battery", "detail": f"battery {tel.battery_pct:.1f}% < low_pct {self.fleet.battery.low_pct:g}%: RTL", "rtl": True})
+                events.append(
+                    {
+                        "uav": vid,
+                        "kind": "low_battery",
+                        "detail": f"battery {tel.battery_pct:.1f}% < low_pct {self.fleet.battery.low_pct:g}%: RTL",
+                        "rtl": True,
+                    }
+                )
         return events
 
     async def rtl(self, vid: str) -> CommandResult:
@@ -232,7 +307,12 @@ class LiveFleet:
     async def send(self, moves: list[Move]) -> dict[str, CommandResult]:
         by_id = {m.uav: m for m in moves}
         links = [self.links[m.uav] for m in moves]
-        res = await each(links, lambda l: l.reposition(by_id[l.id].lat, by_id[l.id].lon), self.fleet.timeouts.command_s + 1.0, "reposition")
+        res = await each(
+            links,
+            lambda l: l.reposition(by_id[l.id].lat, by_id[l.id].lon),
+            self.fleet.timeouts.command_s + 1.0,
+            "reposition",
+        )
         return {k: v for k, v in res.items()}
 
     async def watch_arrival(self, period: int, moves: list[Move], feed_t: Callable[[], float]) -> None:
@@ -247,20 +327,40 @@ class LiveFleet:
             mine = (period, m.lat, m.lon)
 
             def done(t: Any) -> bool:
-                return link.distance_to_m(m.lat, m.lon) <= radius or self.goal.get(m.uav) != mine or self.role[m.uav] is not Role.ACTIVE
+                return (
+                    link.distance_to_m(m.lat, m.lon) <= radius
+                    or self.goal.get(m.uav) != mine
+                    or self.role[m.uav] is not Role.ACTIVE
+                )
 
             await link.wait_for(done, self.fleet.timeouts.arrival_s, poll_s=0.2)
             miss = link.distance_to_m(m.lat, m.lon)
             extra = {}
             if miss > radius:
-                extra["why"] = "new target" if self.goal.get(m.uav) != mine else (self.role[m.uav].value if self.role[m.uav] is not Role.ACTIVE else "timeout")
-            self.log.write("arrival", period=period, uav=m.uav, arrived=miss <= radius, after_s=round(time.monotonic() - t0, 2),
-                           miss_m=round(miss, 2), feed_t=feed_t(), **extra)
+                extra["why"] = (
+                    "new target"
+                    if self.goal.get(m.uav) != mine
+                    else (self.role[m.uav].value if self.role[m.uav] is not Role.ACTIVE else "timeout")
+                )
+            self.log.write(
+                "arrival",
+                period=period,
+                uav=m.uav,
+                arrived=miss <= radius,
+                after_s=round(time.monotonic() - t0, 2),
+                miss_m=round(miss, 2),
+                feed_t=feed_t(),
+                **extra,
+            )
 
         await asyncio.gather(*(one(m) for m in moves))
 
     async def exit(self, action: str) -> dict[str, Any]:
-        airborne = [l for l in self.links.values() if l.connected and not l.wedged and (l.tel.in_air or l.tel.armed) and self.role[l.id] is not Role.RETURNING]
+        airborne = [
+            l
+            for l in self.links.values()
+            if l.connected and not l.wedged and (l.tel.in_air or l.tel.armed) and self.role[l.id] is not Role.RETURNING
+        ]
         res = await each(airborne, lambda l: l.exit_action(action), self.fleet.timeouts.command_s + 1.0, action)
         return {k: (v.to_dict() if isinstance(v, CommandResult) else v) for k, v in res.items()}
 
@@ -293,7 +393,14 @@ class RunSummary:
 
 
 class Controller:
-    def __init__(self, fleet: Fleet, feed: FixFeed, executor: DryFleet | LiveFleet, log: FlightLog, options: RunOptions | None = None) -> None:
+    def __init__(
+        self,
+        fleet: Fleet,
+        feed: FixFeed,
+        executor: DryFleet | LiveFleet,
+        log: FlightLog,
+        options: RunOptions | None = None,
+    ) -> None:
         from ..predict.model_io import load_predictor  # the prediction engineer's factory
 
         self.fleet, self.feed, self.ex, self.log = fleet, feed, executor, log
@@ -381,33 +488,67 @@ class Controller:
             v = views[p.uav]
             fd = fence_gate(self.fence, tgt.lat, tgt.lon)
             if fd.note:
-                self.log.write("safety", period=period, uav=p.uav, kind="fence_moved" if fd.ok else "fence_dropped", detail=fd.note)
+                self.log.write(
+                    "safety", period=period, uav=p.uav, kind="fence_moved" if fd.ok else "fence_dropped", detail=fd.note
+                )
             if not fd.ok:
                 continue
             a = self.fleet.airframe_of(self.fleet.vehicle(p.uav))
             bd = battery_gate(self.fleet, a, v.battery_pct, (v.lat, v.lon), (fd.lat, fd.lon), (v.home_lat, v.home_lon))
             if not bd.ok:
-                self.log.write("safety", period=period, uav=p.uav, kind="battery_infeasible", detail=bd.note, need_wh=bd.need_wh, have_wh=bd.have_wh)
+                self.log.write(
+                    "safety",
+                    period=period,
+                    uav=p.uav,
+                    kind="battery_infeasible",
+                    detail=bd.note,
+                    need_wh=bd.need_wh,
+                    have_wh=bd.have_wh,
+                )
                 sent_home.append(p.uav)
                 continue
             d = float(distance_m(v.lat, v.lon, fd.lat, fd.lon))
-            moves.append(Move(p.uav, p.target, fd.lat, fd.lon, v.lat, v.lon, d, float(flight_energy_j(d, a)), tgt.ues_covered))
+            moves.append(
+                Move(p.uav, p.target, fd.lat, fd.lon, v.lat, v.lon, d, float(flight_energy_j(d, a)), tgt.ues_covered)
+            )
         return moves, sent_home
 
-    async def _period(self, period: int, ue_latlon: np.ndarray, predicted: dict[str, Any] | None, t_decide: float) -> None:
+    async def _period(
+        self, period: int, ue_latlon: np.ndarray, predicted: dict[str, Any] | None, t_decide: float
+    ) -> None:
         t_plan0 = time.perf_counter()
         avail = self._available()
         views = {v.id: v for v in avail}
         if not avail:
-            self.log.write("plan", period=period, feed_t=t_decide, available=[], skipped="no available UAV-BS", targets=[], pairs=[])
-            self._emit({"period": period, "feed_t": t_decide, "rows": [], "coverage_ratio": 0.0, "note": "no available UAV-BS"})
+            self.log.write(
+                "plan",
+                period=period,
+                feed_t=t_decide,
+                available=[],
+                skipped="no available UAV-BS",
+                targets=[],
+                pairs=[],
+            )
+            self._emit(
+                {"period": period, "feed_t": t_decide, "rows": [], "coverage_ratio": 0.0, "note": "no available UAV-BS"}
+            )
             return
-        states = [UavState(v.id, v.lat, v.lon, v.home_lat, v.home_lon, v.battery_pct if math.isfinite(v.battery_pct) else 0.0) for v in avail]
+        states = [
+            UavState(v.id, v.lat, v.lon, v.home_lat, v.home_lon, v.battery_pct if math.isfinite(v.battery_pct) else 0.0)
+            for v in avail
+        ]
         plan = plan_period(ue_latlon, states, self.fleet, cost=self.opt.cost)
         plan_s = time.perf_counter() - t_plan0
         self.summary.plan_time_s.append(plan_s)
-        self.log.write("plan", period=period, feed_t=t_decide, available=[v.id for v in avail], plan_ms=round(plan_s * 1e3, 2),
-                       uav_positions={v.id: [v.lat, v.lon] for v in avail}, **plan.to_dict())
+        self.log.write(
+            "plan",
+            period=period,
+            feed_t=t_decide,
+            available=[v.id for v in avail],
+            plan_ms=round(plan_s * 1e3, 2),
+            uav_positions={v.id: [v.lat, v.lon] for v in avail},
+            **plan.to_dict(),
+        )
         moves, sent_home = self._gate(period, plan, views)
         for vid in sent_home:  # cannot afford its target and the way home: RTL, out of the plan
             self._set_role(vid, Role.RETURNING)
@@ -420,25 +561,61 @@ class Controller:
             self.summary.tick_latency_s.append(done_wall - self._boundary_wall)
         for m in moves:
             r = results.get(m.uav)
-            self.log.write("command", period=period, uav=m.uav, cmd="reposition", target=m.target, lat=m.lat, lon=m.lon,
-                           from_latlon=[m.from_lat, m.from_lon], distance_m=m.distance_m, energy_j=m.energy_j,
-                           alt_amsl_m=self.ex.links[m.uav].target_amsl_m() if isinstance(self.ex, LiveFleet) else None,
-                           **_cmd(r))
+            self.log.write(
+                "command",
+                period=period,
+                uav=m.uav,
+                cmd="reposition",
+                target=m.target,
+                lat=m.lat,
+                lon=m.lon,
+                from_latlon=[m.from_lat, m.from_lon],
+                distance_m=m.distance_m,
+                energy_j=m.energy_j,
+                alt_amsl_m=self.ex.links[m.uav].target_amsl_m() if isinstance(self.ex, LiveFleet) else None,
+                **_cmd(r),
+            )
         acked = [m for m in moves if results.get(m.uav) is not None and results[m.uav].ok]
         for m in moves:
             self._refusals[m.uav] = 0 if m in acked else self._refusals.get(m.uav, 0) + 1
             if self._refusals[m.uav] >= MAX_REFUSALS and self.ex.role[m.uav] is Role.ACTIVE:
                 self._set_role(m.uav, Role.REFUSING)
                 r = results.get(m.uav)
-                self.log.write("safety", period=period, uav=m.uav, kind="refusing",
-                               detail=f"rejected {self._refusals[m.uav]} repositions in a row (last: {r.result if r else 'NOT_SENT'}): "
-                                      "leaves the plan; needs an operator")
+                self.log.write(
+                    "safety",
+                    period=period,
+                    uav=m.uav,
+                    kind="refusing",
+                    detail=f"rejected {self._refusals[m.uav]} repositions in a row (last: {r.result if r else 'NOT_SENT'}): "
+                    "leaves the plan; needs an operator",
+                )
         self._bg.append(asyncio.create_task(self.ex.watch_arrival(period, acked, lambda: self.collector.clock)))
-        rows = [{"uav": m.uav, "from": [m.from_lat, m.from_lon], "to": [m.lat, m.lon], "distance_m": m.distance_m, "energy_j": m.energy_j,
-                 "ues_covered": m.ues_covered, "result": results[m.uav].result if m.uav in results else "NOT_SENT"} for m in moves]
-        self._emit({"period": period, "feed_t": t_decide, "rows": rows, "coverage_ratio": plan.coverage_ratio,
-                    "n_ues": int(len(ue_latlon)), "available": [v.id for v in avail], "unassigned": list(plan.unassigned),
-                    "notes": list(plan.notes), "prediction": predicted, "plan_ms": round(plan_s * 1e3, 2)})
+        rows = [
+            {
+                "uav": m.uav,
+                "from": [m.from_lat, m.from_lon],
+                "to": [m.lat, m.lon],
+                "distance_m": m.distance_m,
+                "energy_j": m.energy_j,
+                "ues_covered": m.ues_covered,
+                "result": results[m.uav].result if m.uav in results else "NOT_SENT",
+            }
+            for m in moves
+        ]
+        self._emit(
+            {
+                "period": period,
+                "feed_t": t_decide,
+                "rows": rows,
+                "coverage_ratio": plan.coverage_ratio,
+                "n_ues": int(len(ue_latlon)),
+                "available": [v.id for v in avail],
+                "unassigned": list(plan.unassigned),
+                "notes": list(plan.notes),
+                "prediction": predicted,
+                "plan_ms": round(plan_s * 1e3, 2),
+            }
+        )
 
     def _set_role(self, vid: str, role: Role) -> None:
         self.ex.role[vid] = role
@@ -456,10 +633,14 @@ class Controller:
                 self.log.write("safety", period=self.summary.periods, feed_t=self.collector.clock, **ev)
                 if rtl and isinstance(self.ex, LiveFleet):
                     r = await self.ex.rtl(ev["uav"])
-                    self.log.write("command", period=self.summary.periods, uav=ev["uav"], cmd="rtl", reason=ev["kind"], **_cmd(r))
+                    self.log.write(
+                        "command", period=self.summary.periods, uav=ev["uav"], cmd="rtl", reason=ev["kind"], **_cmd(r)
+                    )
             now = time.monotonic()
             if self.ex.live and now >= next_state:
-                self.log.write("state", period=self.summary.periods, feed_t=self.collector.clock, vehicles=self.ex.states())
+                self.log.write(
+                    "state", period=self.summary.periods, feed_t=self.collector.clock, vehicles=self.ex.states()
+                )
                 next_state = now + min(1.0, self.fleet.sample_interval_s)
             await asyncio.sleep(0.2)
 
@@ -474,9 +655,16 @@ class Controller:
                     installed.append(sig)
                 except (NotImplementedError, RuntimeError, ValueError):
                     pass
-        self.log.write("start", mode="live" if self.ex.live else "dry-run", fleet=self.fleet.model_dump(mode="json"),
-                       predictor=self.predictor_spec, cost=self.opt.cost, feed=self.feed.describe(), lead_s=self.fleet.period_s / 2,
-                       periods=self.opt.periods)
+        self.log.write(
+            "start",
+            mode="live" if self.ex.live else "dry-run",
+            fleet=self.fleet.model_dump(mode="json"),
+            predictor=self.predictor_spec,
+            cost=self.opt.cost,
+            feed=self.feed.describe(),
+            lead_s=self.fleet.period_s / 2,
+            periods=self.opt.periods,
+        )
         pump = asyncio.create_task(self._pump(), name="feed")
         watch = asyncio.create_task(self._watch(), name="safety-watch")
         try:
@@ -494,13 +682,22 @@ class Controller:
                 t.cancel()
             await asyncio.gather(watch, pump, *self._bg, return_exceptions=True)
             try:
-                self.summary.exit_results = await asyncio.wait_for(self.ex.exit(self.fleet.exit_action), self.fleet.timeouts.command_s * 2 + 2)
-            except asyncio.TimeoutError:
+                self.summary.exit_results = await asyncio.wait_for(
+                    self.ex.exit(self.fleet.exit_action), self.fleet.timeouts.command_s * 2 + 2
+                )
+            except TimeoutError:
                 self.summary.exit_results = {"error": "exit action timed out"}
-            self.log.write("exit", action=self.fleet.exit_action, results=self.summary.exit_results, vehicles=self.ex.states())
+            self.log.write(
+                "exit", action=self.fleet.exit_action, results=self.summary.exit_results, vehicles=self.ex.states()
+            )
             self.log.write("fixes", period=self.summary.periods, final=True, **self.feed.counter.as_dict())
-            self.log.write("end", reason=self.stop_reason or "done", periods=self.summary.periods,
-                           tick_latency_s=self.summary.tick_latency_s, plan_time_s=self.summary.plan_time_s)
+            self.log.write(
+                "end",
+                reason=self.stop_reason or "done",
+                periods=self.summary.periods,
+                tick_latency_s=self.summary.tick_latency_s,
+                plan_time_s=self.summary.plan_time_s,
+            )
             await self.ex.close()
             await self.feed.aclose()
             self.log.close()
@@ -537,7 +734,9 @@ class Controller:
             boundary = self.t_first + k * self.fleet.period_s
             self._boundary_t, self._boundary_wall = boundary, None
             self._release_until(boundary)
-            ok = await self._wait_feed(lambda: self.feed_clock() > boundary)  # a fix past it: every fix at the boundary is in
+            ok = await self._wait_feed(
+                lambda b=boundary: self.feed_clock() > b
+            )  # a fix past it: every fix at the boundary is in
             if self._stop.is_set():
                 return
             if not ok:
@@ -557,8 +756,15 @@ class Controller:
             self.log.write("fixes", period=k, feed_t=boundary, **self.feed.counter.as_dict())
             last_logged = float(win.t_s[-1]) if win.n_steps else last_logged
             pred = predict_window(self.model, win, self.fleet, self.frame)
-            self.log.write("prediction", period=k, feed_t=boundary, model=self.predictor_spec, ue_ids=list(pred.ue_ids),
-                           predicted=np.round(pred.predicted_latlon, 7), **pred.summary())
+            self.log.write(
+                "prediction",
+                period=k,
+                feed_t=boundary,
+                model=self.predictor_spec,
+                ue_ids=list(pred.ue_ids),
+                predicted=np.round(pred.predicted_latlon, 7),
+                **pred.summary(),
+            )
             await self._period(k, pred.predicted_latlon, pred.summary(), boundary)
             done += 1
             self.summary.periods = k
@@ -568,13 +774,21 @@ class Controller:
         w = win.since(since)
         if w.n_steps == 0:
             return
-        self.log.write("ues", period=period, t_s=w.t_s, ue_ids=list(w.ue_ids), lat=np.round(w.lat, 7), lon=np.round(w.lon, 7))
+        self.log.write(
+            "ues", period=period, t_s=w.t_s, ue_ids=list(w.ue_ids), lat=np.round(w.lat, 7), lon=np.round(w.lon, 7)
+        )
 
 
 def _cmd(r: CommandResult | None) -> dict[str, Any]:
     if r is None:
         return {"ok": False, "result": "NOT_SENT"}
-    return {"ok": r.ok, "result": r.result, "mav_result": r.mav_result, "latency_ms": round(r.latency_s * 1e3, 2), "detail": r.detail}
+    return {
+        "ok": r.ok,
+        "result": r.result,
+        "mav_result": r.mav_result,
+        "latency_ms": round(r.latency_s * 1e3, 2),
+        "detail": r.detail,
+    }
 
 
 def default_executor_threads(n_vehicles: int) -> int:
@@ -587,11 +801,9 @@ def run(controller: Controller) -> RunSummary:
     from concurrent.futures import ThreadPoolExecutor
 
     async def main() -> RunSummary:
-        asyncio.get_running_loop().set_default_executor(ThreadPoolExecutor(default_executor_threads(len(controller.fleet.vehicles))))
+        asyncio.get_running_loop().set_default_executor(
+            ThreadPoolExecutor(default_executor_threads(len(controller.fleet.vehicles)))
+        )
         return await controller.run()
 
     return asyncio.run(main())
-
-
-def eprint(*a: Any) -> None:
-    print(*a, file=sys.stderr, flush=True)

@@ -14,9 +14,10 @@ from __future__ import annotations
 import asyncio
 import math
 import socket
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from ..config import Fleet, parse_fleet
 from ..feed import FixFeed
@@ -42,24 +43,59 @@ def free_udp_ports(n: int) -> list[int]:
     return ports
 
 
-def demo_fleet_dict(ports: list[int], *, period_s: float = 30.0, sample_interval_s: float = 1.0, sample_window_s: float = 20.0,
-                    altitude_m: float = 20.0, ues: int = 60, seed: int = 3, half_side_deg: tuple[float, float] = (0.0040, 0.0052),
-                    battery: dict | None = None, exit_action: str = "rtl", spacing_m: float = 40.0) -> dict[str, Any]:
+def demo_fleet_dict(
+    ports: list[int],
+    *,
+    period_s: float = 30.0,
+    sample_interval_s: float = 1.0,
+    sample_window_s: float = 20.0,
+    altitude_m: float = 20.0,
+    ues: int = 60,
+    seed: int = 3,
+    half_side_deg: tuple[float, float] = (0.0040, 0.0052),
+    battery: dict | None = None,
+    exit_action: str = "rtl",
+    spacing_m: float = 40.0,
+) -> dict[str, Any]:
     """A fleet file (as a dict) for ``len(ports)`` vehicles around :data:`CENTER` with short periods."""
     lat0, lon0 = CENTER
     dlat, dlon = half_side_deg
     n = len(ports)
     dlon_home = spacing_m / (111_320.0 * math.cos(math.radians(lat0)))
-    vehicles = [{"id": f"uav{i + 1}", "system_id": i + 1, "connection": f"udpin://0.0.0.0:{p}",
-                 "home": {"lat": lat0, "lon": lon0 + (i - (n - 1) / 2) * dlon_home, "alt_amsl_m": 50.0}} for i, p in enumerate(ports)]
-    ring = [[lat0 - dlat, lon0 - dlon], [lat0 - dlat, lon0 + dlon], [lat0 + dlat, lon0 + dlon], [lat0 + dlat, lon0 - dlon], [lat0 - dlat, lon0 - dlon]]
+    vehicles = [
+        {
+            "id": f"uav{i + 1}",
+            "system_id": i + 1,
+            "connection": f"udpin://0.0.0.0:{p}",
+            "home": {"lat": lat0, "lon": lon0 + (i - (n - 1) / 2) * dlon_home, "alt_amsl_m": 50.0},
+        }
+        for i, p in enumerate(ports)
+    ]
+    ring = [
+        [lat0 - dlat, lon0 - dlon],
+        [lat0 - dlat, lon0 + dlon],
+        [lat0 + dlat, lon0 + dlon],
+        [lat0 + dlat, lon0 - dlon],
+        [lat0 - dlat, lon0 - dlon],
+    ]
     return {
-        "name": "demo", "altitude_m": altitude_m, "period_s": period_s, "sample_interval_s": sample_interval_s,
-        "sample_window_s": sample_window_s, "exit_action": exit_action, "vehicles": vehicles,
+        "name": "demo",
+        "altitude_m": altitude_m,
+        "period_s": period_s,
+        "sample_interval_s": sample_interval_s,
+        "sample_window_s": sample_window_s,
+        "exit_action": exit_action,
+        "vehicles": vehicles,
         "airframes": {"default": {"battery_wh": 150.0, "cruise_speed_m_s": 10.0}},
         "geofence": {"inclusion": ring, "exclusions": [], "margin_m": 10.0, "max_alt_m": 120.0, "action": "rtl"},
         "battery": battery or {"min_start_pct": 60.0, "reserve_pct": 25.0, "low_pct": 20.0},
-        "placement": {"environment": "urban", "carrier_hz": 2.0e9, "max_path_loss_db": 100.0, "bandwidth_hz": 20.0e6, "min_rate_hz": 0.5e6},
+        "placement": {
+            "environment": "urban",
+            "carrier_hz": 2.0e9,
+            "max_path_loss_db": 100.0,
+            "bandwidth_hz": 20.0e6,
+            "min_rate_hz": 0.5e6,
+        },
         "prediction": {"model": "cv", "history_s": sample_window_s, "horizon_s": period_s, "step_s": sample_interval_s},
         "feed": {"kind": "synthetic", "ues": ues, "seed": seed},
         "timeouts": {"connect_s": 15.0, "command_s": 3.0, "takeoff_s": 30.0, "arrival_s": 60.0, "link_lost_s": 2.5},
@@ -77,10 +113,19 @@ class FlightResult:
     sim: Any  # the sitl SimFleet (closed by now), for tests to inspect true vehicle state
 
 
-async def fly_against_sitl(fleet: Fleet, feed: FixFeed, log: FlightLog, *, periods: int | None, time_scale: float = 1.0,
-                           on_period: Callable[[dict], None] | None = None, sim_params: list[dict] | None = None,
-                           during: Callable[[Any, Controller], Any] | None = None, predictor: str | None = None,
-                           handle_signals: bool = False) -> FlightResult:
+async def fly_against_sitl(
+    fleet: Fleet,
+    feed: FixFeed,
+    log: FlightLog,
+    *,
+    periods: int | None,
+    time_scale: float = 1.0,
+    on_period: Callable[[dict], None] | None = None,
+    sim_params: list[dict] | None = None,
+    during: Callable[[Any, Controller], Any] | None = None,
+    predictor: str | None = None,
+    handle_signals: bool = False,
+) -> FlightResult:
     """Start the built-in SITL for ``fleet`` in this event loop, fly ``periods`` periods, stop everything.
 
     ``during(sim, controller)`` (a coroutine function) runs alongside the flight, for tests
@@ -95,8 +140,13 @@ async def fly_against_sitl(fleet: Fleet, feed: FixFeed, log: FlightLog, *, perio
         for spec, extra in zip(specs, sim_params):
             spec.params.update(extra or {})
     async with SimFleet.start(vehicles=specs, time_scale=time_scale) as sim:
-        ctl = Controller(fleet, feed, LiveFleet(fleet, log), log,
-                         RunOptions(periods=periods, on_period=on_period, predictor=predictor, handle_signals=handle_signals))
+        ctl = Controller(
+            fleet,
+            feed,
+            LiveFleet(fleet, log),
+            log,
+            RunOptions(periods=periods, on_period=on_period, predictor=predictor, handle_signals=handle_signals),
+        )
         side = asyncio.create_task(during(sim, ctl)) if during else None
         try:
             summary = await ctl.run()
@@ -110,4 +160,6 @@ async def fly_against_sitl(fleet: Fleet, feed: FixFeed, log: FlightLog, *, perio
 
 def demo_feed(fleet: Fleet, periods: int, speedup: float, area_m: float = 500.0) -> SyntheticFeed:
     duration = (periods + 3) * fleet.period_s + fleet.sample_window_s
-    return SyntheticFeed(fleet, fleet.feed.ues, duration, fleet.sample_interval_s, speedup, seed=fleet.feed.seed, area_m=area_m)
+    return SyntheticFeed(
+        fleet, fleet.feed.ues, duration, fleet.sample_interval_s, speedup, seed=fleet.feed.seed, area_m=area_m
+    )

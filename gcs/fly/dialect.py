@@ -53,9 +53,27 @@ PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOA
 PX4_AUTO_SUB = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6}
 
 # ArduCopter (ArduCopter/mode.h, Mode::Number)
-COPTER_MODES = {"STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6,
-                "CIRCLE": 7, "LAND": 9, "DRIFT": 11, "SPORT": 13, "FLIP": 14, "AUTOTUNE": 15, "POSHOLD": 16,
-                "BRAKE": 17, "THROW": 18, "AVOID_ADSB": 19, "GUIDED_NOGPS": 20, "SMART_RTL": 21}
+COPTER_MODES = {
+    "STABILIZE": 0,
+    "ACRO": 1,
+    "ALT_HOLD": 2,
+    "AUTO": 3,
+    "GUIDED": 4,
+    "LOITER": 5,
+    "RTL": 6,
+    "CIRCLE": 7,
+    "LAND": 9,
+    "DRIFT": 11,
+    "SPORT": 13,
+    "FLIP": 14,
+    "AUTOTUNE": 15,
+    "POSHOLD": 16,
+    "BRAKE": 17,
+    "THROW": 18,
+    "AVOID_ADSB": 19,
+    "GUIDED_NOGPS": 20,
+    "SMART_RTL": 21,
+}
 
 
 def px4_custom_mode(main: str, sub: str | None = None) -> int:
@@ -102,15 +120,28 @@ def set_mode_command(autopilot: str, mode: str) -> MavCommand:
     """MAV_CMD_DO_SET_MODE for a named mode: PX4 ``AUTO.LOITER`` / ``POSCTL``, ArduCopter ``GUIDED``."""
     base = float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
     if autopilot == "ardupilot":
-        return MavCommand(MAV_CMD_DO_SET_MODE, (base, float(COPTER_MODES[mode]), 0.0, 0.0, 0.0, 0.0, 0.0), note=f"ArduCopter mode {mode}")
+        return MavCommand(
+            MAV_CMD_DO_SET_MODE,
+            (base, float(COPTER_MODES[mode]), 0.0, 0.0, 0.0, 0.0, 0.0),
+            note=f"ArduCopter mode {mode}",
+        )
     main, _, sub = mode.partition(".")
-    return MavCommand(MAV_CMD_DO_SET_MODE, (base, float(PX4_MAIN[main]), float(PX4_AUTO_SUB[sub]) if sub else 0.0, 0.0, 0.0, 0.0, 0.0),
-                      note=f"PX4 mode {mode}")
+    return MavCommand(
+        MAV_CMD_DO_SET_MODE,
+        (base, float(PX4_MAIN[main]), float(PX4_AUTO_SUB[sub]) if sub else 0.0, 0.0, 0.0, 0.0, 0.0),
+        note=f"PX4 mode {mode}",
+    )
 
 
 #: What each action becomes on each stack: the mode the vehicle ends up in, and how we get it there.
 ACTION_MODES: dict[str, dict[str, str]] = {
-    "px4": {"hold": "AUTO.LOITER", "rtl": "AUTO.RTL", "land": "AUTO.LAND", "takeoff": "AUTO.TAKEOFF", "goto": "AUTO.LOITER"},
+    "px4": {
+        "hold": "AUTO.LOITER",
+        "rtl": "AUTO.RTL",
+        "land": "AUTO.LAND",
+        "takeoff": "AUTO.TAKEOFF",
+        "goto": "AUTO.LOITER",
+    },
     # ArduCopter: hold is GUIDED at the current position (entering GUIDED brakes to the stopping point and
     # holds there without any RC input); LOITER -- MAVSDK's choice for Action.hold -- takes pilot stick input.
     "ardupilot": {"hold": "GUIDED", "rtl": "RTL", "land": "LAND", "takeoff": "GUIDED", "goto": "GUIDED"},
@@ -121,7 +152,9 @@ def action_command(autopilot: str, action: str) -> MavCommand:
     """The command that carries out hold / rtl / land on this stack (what ``gcs ops`` sends for ArduPilot)."""
     if action == "land":
         # Both stacks take NAV_LAND (ArduCopter switches to LAND; PX4 to AUTO.LAND). NaN yaw = keep.
-        return MavCommand(MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, float("nan"), float("nan"), float("nan"), float("nan")), note="NAV_LAND")
+        return MavCommand(
+            MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, float("nan"), float("nan"), float("nan"), float("nan")), note="NAV_LAND"
+        )
     if action == "rtl":
         return set_mode_command(autopilot, ACTION_MODES[autopilot]["rtl"])
     if action == "hold":
@@ -139,10 +172,21 @@ def takeoff_sequence(autopilot: str, rel_alt_m: float, home_amsl_m: float) -> li
     if not rel_alt_m > 0:
         raise ValueError(f"takeoff altitude must be positive, got {rel_alt_m}")
     if autopilot == "ardupilot":
-        return [set_mode_command("ardupilot", "GUIDED"),
-                MavCommand(MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, float("nan"), 0.0, 0.0, float(rel_alt_m)), note="NAV_TAKEOFF, param7 above home")]
-    return [MavCommand(MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, float("nan"), float("nan"), float("nan"), float(home_amsl_m + rel_alt_m)),
-                       note="NAV_TAKEOFF, param7 AMSL")]
+        return [
+            set_mode_command("ardupilot", "GUIDED"),
+            MavCommand(
+                MAV_CMD_NAV_TAKEOFF,
+                (0.0, 0.0, 0.0, float("nan"), 0.0, 0.0, float(rel_alt_m)),
+                note="NAV_TAKEOFF, param7 above home",
+            ),
+        ]
+    return [
+        MavCommand(
+            MAV_CMD_NAV_TAKEOFF,
+            (0.0, 0.0, 0.0, float("nan"), float("nan"), float("nan"), float(home_amsl_m + rel_alt_m)),
+            note="NAV_TAKEOFF, param7 AMSL",
+        )
+    ]
 
 
 def reposition_command(lat_deg: float, lon_deg: float, alt_amsl_m: float, speed_m_s: float = -1.0) -> MavCommand:
@@ -151,9 +195,20 @@ def reposition_command(lat_deg: float, lon_deg: float, alt_amsl_m: float, speed_
     PX4 switches to AUTO.LOITER and flies there; ArduCopter accepts it only
     with the CHANGE_MODE flag (or already in GUIDED) and switches to GUIDED.
     """
-    return MavCommand(MAV_CMD_DO_REPOSITION, (float(speed_m_s), float(MAV_DO_REPOSITION_FLAGS_CHANGE_MODE), 0.0, 0.0,
-                                              int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)), float(alt_amsl_m)), frame=5,
-                      note="COMMAND_INT frame GLOBAL_INT, lat/lon 1e7, alt AMSL")
+    return MavCommand(
+        MAV_CMD_DO_REPOSITION,
+        (
+            float(speed_m_s),
+            float(MAV_DO_REPOSITION_FLAGS_CHANGE_MODE),
+            0.0,
+            0.0,
+            int(round(lat_deg * 1e7)),
+            int(round(lon_deg * 1e7)),
+            float(alt_amsl_m),
+        ),
+        frame=5,
+        note="COMMAND_INT frame GLOBAL_INT, lat/lon 1e7, alt AMSL",
+    )
 
 
 # ---------------------------------------------------------------------------- parameters
@@ -175,19 +230,29 @@ class ParamNames:
 
 PARAMS: dict[str, ParamNames] = {
     "px4": ParamNames(
-        fence_action="GF_ACTION", fence_action_values={"none": 0, "warning": 1, "hold": 2, "rtl": 3, "terminate": 4, "land": 5},
+        fence_action="GF_ACTION",
+        fence_action_values={"none": 0, "warning": 1, "hold": 2, "rtl": 3, "terminate": 4, "land": 5},
         fence_enable=None,  # PX4: a fence is active as soon as one is uploaded
         fence_alt_max="GF_MAX_VER_DIST",
-        battery_action="COM_LOW_BAT_ACT", battery_action_values={"warning": 0, "land": 2, "rtl": 3},
-        battery_low=("BAT_LOW_THR",), battery_critical=("BAT_CRIT_THR", "BAT_EMERGEN_THR"),
-        takeoff_alt="MIS_TAKEOFF_ALT", rtl_alt="RTL_RETURN_ALT"),
+        battery_action="COM_LOW_BAT_ACT",
+        battery_action_values={"warning": 0, "land": 2, "rtl": 3},
+        battery_low=("BAT_LOW_THR",),
+        battery_critical=("BAT_CRIT_THR", "BAT_EMERGEN_THR"),
+        takeoff_alt="MIS_TAKEOFF_ALT",
+        rtl_alt="RTL_RETURN_ALT",
+    ),
     "ardupilot": ParamNames(
-        fence_action="FENCE_ACTION", fence_action_values={"none": 0, "rtl": 1, "land": 2, "smartrtl": 3, "hold": 4, "smartrtl_or_land": 5},
+        fence_action="FENCE_ACTION",
+        fence_action_values={"none": 0, "rtl": 1, "land": 2, "smartrtl": 3, "hold": 4, "smartrtl_or_land": 5},
         fence_enable="FENCE_ENABLE",  # plus FENCE_TYPE bit 2 (inclusion/exclusion polygons) for an uploaded polygon
         fence_alt_max="FENCE_ALT_MAX",
-        battery_action="BATT_FS_LOW_ACT", battery_action_values={"none": 0, "land": 1, "rtl": 2},
-        battery_low=("BATT_LOW_VOLT", "BATT_LOW_MAH"), battery_critical=("BATT_CRT_VOLT", "BATT_CRT_MAH", "BATT_FS_CRT_ACT"),
-        takeoff_alt=None, rtl_alt="RTL_ALT"),
+        battery_action="BATT_FS_LOW_ACT",
+        battery_action_values={"none": 0, "land": 1, "rtl": 2},
+        battery_low=("BATT_LOW_VOLT", "BATT_LOW_MAH"),
+        battery_critical=("BATT_CRT_VOLT", "BATT_CRT_MAH", "BATT_FS_CRT_ACT"),
+        takeoff_alt=None,
+        rtl_alt="RTL_ALT",
+    ),
 }
 
 
@@ -204,7 +269,9 @@ def battery_action_param(autopilot: str, action: str) -> tuple[str, int]:
     """(parameter, value) of the autopilot's low-battery action for ``rtl`` or ``land``."""
     p = PARAMS[_stack(autopilot)]
     if action not in p.battery_action_values:
-        raise ValueError(f"{autopilot}: no low-battery action {action!r}; choose from {', '.join(p.battery_action_values)}")
+        raise ValueError(
+            f"{autopilot}: no low-battery action {action!r}; choose from {', '.join(p.battery_action_values)}"
+        )
     return p.battery_action, p.battery_action_values[action]
 
 

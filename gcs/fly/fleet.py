@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import asyncio
 import time
-from typing import Any, Awaitable, Callable, Iterable
+from collections.abc import Awaitable, Callable, Iterable
+from typing import Any
 
 from .vehicle import CommandResult, UavLink
 
@@ -19,21 +20,20 @@ async def _one(link: UavLink, name: str, fn: Callable[[UavLink], Awaitable[Any]]
     t0 = time.monotonic()
     try:
         return await asyncio.wait_for(fn(link), timeout_s)
-    except asyncio.TimeoutError:
-        return CommandResult(link.id, name, False, "TIMEOUT", time.monotonic() - t0, detail=f"no result within {timeout_s:g} s")
+    except TimeoutError:
+        return CommandResult(
+            link.id, name, False, "TIMEOUT", time.monotonic() - t0, detail=f"no result within {timeout_s:g} s"
+        )
     except asyncio.CancelledError:
         raise
     except Exception as err:  # one vehicle's error is its own result, never the fleet's
         return CommandResult(link.id, name, False, type(err).__name__, time.monotonic() - t0, detail=str(err)[:300])
 
 
-async def each(links: Iterable[UavLink], fn: Callable[[UavLink], Awaitable[Any]], timeout_s: float, name: str = "call") -> dict[str, Any]:
+async def each(
+    links: Iterable[UavLink], fn: Callable[[UavLink], Awaitable[Any]], timeout_s: float, name: str = "call"
+) -> dict[str, Any]:
     """Run ``fn(link)`` for every link at once; ``{vehicle id: result or failed CommandResult}``."""
     links = list(links)
     results = await asyncio.gather(*(_one(link, name, fn, timeout_s) for link in links))
     return {link.id: r for link, r in zip(links, results)}
-
-
-def failures(results: dict[str, Any]) -> dict[str, CommandResult]:
-    """The failed :class:`CommandResult` entries of an :func:`each` result."""
-    return {k: v for k, v in results.items() if isinstance(v, CommandResult) and not v.ok}

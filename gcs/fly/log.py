@@ -14,9 +14,10 @@ import json
 import math
 import os
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -79,7 +80,7 @@ class FlightLog:
     def closed(self) -> bool:
         return self._fh is None
 
-    def __enter__(self) -> "FlightLog":
+    def __enter__(self) -> FlightLog:
         return self
 
     def __exit__(self, *exc: object) -> None:

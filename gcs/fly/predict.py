@@ -46,7 +46,9 @@ def step_ratio(fleet: Fleet) -> int:
     r = fleet.prediction.step_s / fleet.sample_interval_s
     k = int(round(r))
     if k < 1 or abs(r - k) > 1e-6:
-        raise InputError(f"prediction.step_s ({fleet.prediction.step_s:g}) must be a whole multiple of sample_interval_s ({fleet.sample_interval_s:g})")
+        raise InputError(
+            f"prediction.step_s ({fleet.prediction.step_s:g}) must be a whole multiple of sample_interval_s ({fleet.sample_interval_s:g})"
+        )
     return k
 
 

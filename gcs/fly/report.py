@@ -72,8 +72,8 @@ def ue_series(contents: LogContents) -> UeSeries:
         la = np.asarray(r["lat"], dtype=float).reshape(len(rows), -1)
         lo = np.asarray(r["lon"], dtype=float).reshape(len(rows), -1)
         n = la.shape[1]
-        lat[rows, col:col + n] = la
-        lon[rows, col:col + n] = lo
+        lat[rows, col : col + n] = la
+        lon[rows, col : col + n] = lo
         col += n
     order = np.argsort(t, kind="stable")
     return UeSeries(ids, t[order], lat[:, order], lon[:, order])
@@ -122,17 +122,35 @@ class Report:
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "mode": self.mode, "periods": self.periods, "n_ues": self.n_ues, "coverage_radius_m": self.radius_m,
-            "complete": self.complete, "bad_lines": self.bad_lines, "end_reason": self.end_reason,
-            "predictive": {"distance_m": self.commanded_distance_m, "energy_j": self.commanded_energy_j,
-                           "flown_distance_m": self.flown_distance_m,
-                           "mean_coverage_planned": self._mean(self.coverage_planned),
-                           "mean_coverage_flown": self._mean(self.coverage_flown)},
-            "reactive": {"distance_m": self.baseline_distance_m, "energy_j": self.baseline_energy_j,
-                         "mean_coverage": self._mean(self.coverage_reactive)},
+            "mode": self.mode,
+            "periods": self.periods,
+            "n_ues": self.n_ues,
+            "coverage_radius_m": self.radius_m,
+            "complete": self.complete,
+            "bad_lines": self.bad_lines,
+            "end_reason": self.end_reason,
+            "predictive": {
+                "distance_m": self.commanded_distance_m,
+                "energy_j": self.commanded_energy_j,
+                "flown_distance_m": self.flown_distance_m,
+                "mean_coverage_planned": self._mean(self.coverage_planned),
+                "mean_coverage_flown": self._mean(self.coverage_flown),
+            },
+            "reactive": {
+                "distance_m": self.baseline_distance_m,
+                "energy_j": self.baseline_energy_j,
+                "mean_coverage": self._mean(self.coverage_reactive),
+            },
             "per_period": self.per_period,
-            "coverage_over_time": {"t_s": self.t_s, "planned": self.coverage_planned, "flown": self.coverage_flown, "reactive": self.coverage_reactive},
-            "fixes": self.fixes, "safety_events": self.safety, "commands": self.commands,
+            "coverage_over_time": {
+                "t_s": self.t_s,
+                "planned": self.coverage_planned,
+                "flown": self.coverage_flown,
+                "reactive": self.coverage_reactive,
+            },
+            "fixes": self.fixes,
+            "safety_events": self.safety,
+            "commands": self.commands,
         }
 
 
@@ -220,15 +238,32 @@ def build_report(contents: LogContents) -> Report:
         b_dist += plan.total_distance_m
         b_energy += plan.total_energy_j
         base_targets.append((t, np.array([base_pos[v] for v in avail if v in base_pos]).reshape(-1, 2)))
-        per_period.append({"period": int(p["period"]), "feed_t": t, "predicted_coverage_of_plan": p.get("coverage_ratio"),
-                           "predictive_distance_m": sum(float(c.get("distance_m") or 0) for c in by_period.get(int(p["period"]), []) if c.get("ok")),
-                           "reactive_distance_m": plan.total_distance_m})
+        per_period.append(
+            {
+                "period": int(p["period"]),
+                "feed_t": t,
+                "predicted_coverage_of_plan": p.get("coverage_ratio"),
+                "predictive_distance_m": sum(
+                    float(c.get("distance_m") or 0) for c in by_period.get(int(p["period"]), []) if c.get("ok")
+                ),
+                "reactive_distance_m": plan.total_distance_m,
+            }
+        )
 
     tracks, flown = _flown(contents)
     live = start.get("mode") == "live"
-    out = Report(mode=start.get("mode", "?"), periods=len(plans) - 1, n_ues=len(ues.ue_ids), radius_m=radius,
-                 commanded_distance_m=dist, commanded_energy_j=energy, flown_distance_m=flown if live else None,
-                 baseline_distance_m=b_dist, baseline_energy_j=b_energy, per_period=per_period)
+    out = Report(
+        mode=start.get("mode", "?"),
+        periods=len(plans) - 1,
+        n_ues=len(ues.ue_ids),
+        radius_m=radius,
+        commanded_distance_m=dist,
+        commanded_energy_j=energy,
+        flown_distance_m=flown if live else None,
+        baseline_distance_m=b_dist,
+        baseline_energy_j=b_energy,
+        per_period=per_period,
+    )
     t_first = decisions[0][0]
     for k in range(ues.t_s.size):
         t = float(ues.t_s[k])
@@ -239,8 +274,14 @@ def build_report(contents: LogContents) -> Report:
         tgt = np.array(list(decisions[j][1].values())).reshape(-1, 2)
         out.t_s.append(t)
         out.coverage_planned.append(coverage_of(ue_now, tgt, fleet, radius))
-        jb = max(i for i, d in enumerate(base_targets) if d[0] <= t + 1e-9) if base_targets and base_targets[0][0] <= t + 1e-9 else None
-        out.coverage_reactive.append(coverage_of(ue_now, base_targets[jb][1], fleet, radius) if jb is not None else math.nan)
+        jb = (
+            max(i for i, d in enumerate(base_targets) if d[0] <= t + 1e-9)
+            if base_targets and base_targets[0][0] <= t + 1e-9
+            else None
+        )
+        out.coverage_reactive.append(
+            coverage_of(ue_now, base_targets[jb][1], fleet, radius) if jb is not None else math.nan
+        )
         if live:
             pos = []
             for tr in tracks.values():
@@ -279,23 +320,39 @@ def format_report(r: Report) -> str:
     def pct(x: float | None) -> str:
         return "n/a" if x is None else f"{100 * x:.1f}%"
 
-    lines = [f"flight report ({r.mode}, {r.periods} period(s) after the initial placement, {r.n_ues} UEs, coverage radius {r.radius_m:.0f} m)",
-             f"  {'':<28} {'predictive':>12} {'reactive':>12}",
-             f"  {'mean coverage (planned)':<28} {pct(pc['mean_coverage_planned']):>12} {pct(rc['mean_coverage']):>12}"]
+    lines = [
+        f"flight report ({r.mode}, {r.periods} period(s) after the initial placement, {r.n_ues} UEs, coverage radius {r.radius_m:.0f} m)",
+        f"  {'':<28} {'predictive':>12} {'reactive':>12}",
+        f"  {'mean coverage (planned)':<28} {pct(pc['mean_coverage_planned']):>12} {pct(rc['mean_coverage']):>12}",
+    ]
     if r.mode == "live":
         lines.append(f"  {'mean coverage (flown)':<28} {pct(pc['mean_coverage_flown']):>12}")
-    lines += [f"  {'reposition distance':<28} {pc['distance_m']:>10.0f} m {rc['distance_m']:>10.0f} m",
-              f"  {'reposition energy':<28} {pc['energy_j'] / 1e3:>9.1f} kJ {rc['energy_j'] / 1e3:>9.1f} kJ"]
+    lines += [
+        f"  {'reposition distance':<28} {pc['distance_m']:>10.0f} m {rc['distance_m']:>10.0f} m",
+        f"  {'reposition energy':<28} {pc['energy_j'] / 1e3:>9.1f} kJ {rc['energy_j'] / 1e3:>9.1f} kJ",
+    ]
     if r.flown_distance_m is not None:
         lines.append(f"  {'distance flown (telemetry)':<28} {r.flown_distance_m:>10.0f} m")
-    lines.append("  per period: " + "  ".join(f"#{p['period']} {pct(p.get('coverage_planned'))}/{pct(p.get('coverage_reactive'))}" for p in r.per_period) + "  (predictive/reactive)")
+    lines.append(
+        "  per period: "
+        + "  ".join(
+            f"#{p['period']} {pct(p.get('coverage_planned'))}/{pct(p.get('coverage_reactive'))}" for p in r.per_period
+        )
+        + "  (predictive/reactive)"
+    )
     if r.fixes:
         dropped = r.fixes.get("dropped") or {}
-        lines.append(f"  fixes: {r.fixes.get('accepted')} accepted, {sum(dropped.values())} dropped" + (f" ({', '.join(f'{k} {v}' for k, v in dropped.items())})" if dropped else ""))
+        lines.append(
+            f"  fixes: {r.fixes.get('accepted')} accepted, {sum(dropped.values())} dropped"
+            + (f" ({', '.join(f'{k} {v}' for k, v in dropped.items())})" if dropped else "")
+        )
     if r.safety:
         lines.append("  safety events: " + ", ".join(f"{k} {v}" for k, v in sorted(r.safety.items())))
     lines.append("  commands: " + ", ".join(f"{k} {v}" for k, v in sorted(r.commands.items())))
-    lines.append(f"  log: {'complete' if r.complete else 'INCOMPLETE'} ({r.end_reason})" + (f", {r.bad_lines} unreadable line(s)" if r.bad_lines else ""))
+    lines.append(
+        f"  log: {'complete' if r.complete else 'INCOMPLETE'} ({r.end_reason})"
+        + (f", {r.bad_lines} unreadable line(s)" if r.bad_lines else "")
+    )
     return "\n".join(lines)
 
 
@@ -312,7 +369,12 @@ def plot_report(r: Report, out_png: str) -> None:
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.plot(t, 100 * np.array(r.coverage_planned, dtype=float), label="predictive (planned)")
     if r.mode == "live":
-        ax.plot(t, 100 * np.array([np.nan if x is None else x for x in r.coverage_flown], dtype=float), label="predictive (flown)", alpha=0.8)
+        ax.plot(
+            t,
+            100 * np.array([np.nan if x is None else x for x in r.coverage_flown], dtype=float),
+            label="predictive (flown)",
+            alpha=0.8,
+        )
     ax.plot(t, 100 * np.array(r.coverage_reactive, dtype=float), label="reactive baseline", linestyle="--")
     for p in r.per_period:
         ax.axvline(p["feed_t"] - (r.t_s[0] if r.t_s else 0.0), color="grey", linewidth=0.5)

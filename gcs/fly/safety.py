@@ -37,13 +37,15 @@ from ..geo import distance_m
 from ..plan.feasibility import battery_check
 
 
-class Role(str, Enum):
+class Role(str, Enum):  # noqa: UP042 - str() of a member is kept as the log writes it
     """Where a vehicle stands with respect to the plan."""
 
     ACTIVE = "active"  # in the plan: gets a target every period
     RETURNING = "returning"  # sent home (battery); out of the plan for good
     LOST = "lost"  # no heartbeat; out of the plan until it is back and healthy
-    DEGRADED = "degraded"  # link up but no global position (GPS lost) or landed by itself; out until healthy and airborne
+    DEGRADED = (
+        "degraded"  # link up but no global position (GPS lost) or landed by itself; out until healthy and airborne
+    )
     WEDGED = "wedged"  # MAVSDK calls never return; out of the plan for good
     REFUSING = "refusing"  # rejected MAX_REFUSALS repositions in a row; out of the plan until an operator looks
     GROUNDED = "grounded"  # failed preflight / never took off
@@ -73,8 +75,16 @@ def fence_gate(fence: Fence, lat: float, lon: float) -> FenceDecision:
     nlat, nlon = fence.nearest_allowed(lat, lon)
     if bool(fence.contains(nlat, nlon)):
         moved = float(distance_m(lat, lon, nlat, nlon))
-        return FenceDecision(True, nlat, nlon, moved, f"target ({lat:.6f}, {lon:.6f}) outside the geofence: moved {moved:.0f} m to ({nlat:.6f}, {nlon:.6f})")
-    return FenceDecision(False, lat, lon, 0.0, f"target ({lat:.6f}, {lon:.6f}) outside the geofence and no allowed point found: dropped")
+        return FenceDecision(
+            True,
+            nlat,
+            nlon,
+            moved,
+            f"target ({lat:.6f}, {lon:.6f}) outside the geofence: moved {moved:.0f} m to ({nlat:.6f}, {nlon:.6f})",
+        )
+    return FenceDecision(
+        False, lat, lon, 0.0, f"target ({lat:.6f}, {lon:.6f}) outside the geofence and no allowed point found: dropped"
+    )
 
 
 @dataclass(frozen=True)
@@ -85,8 +95,14 @@ class BatteryDecision:
     note: str
 
 
-def battery_gate(fleet: Fleet, airframe: Airframe, battery_pct: float, cur: tuple[float, float], target: tuple[float, float],
-                 home: tuple[float, float]) -> BatteryDecision:
+def battery_gate(
+    fleet: Fleet,
+    airframe: Airframe,
+    battery_pct: float,
+    cur: tuple[float, float],
+    target: tuple[float, float],
+    home: tuple[float, float],
+) -> BatteryDecision:
     """Can this vehicle, with its live charge, fly to ``target``, hover a period, fly home and keep the reserve?"""
     if not math.isfinite(battery_pct):
         return BatteryDecision(False, math.nan, math.nan, "battery state unknown")
@@ -95,7 +111,11 @@ def battery_gate(fleet: Fleet, airframe: Airframe, battery_pct: float, cur: tupl
     chk = battery_check([battery_pct], [[d_out]], [[d_back]], [airframe], fleet.period_s, fleet.battery.reserve_pct)
     need, have = float(chk.need_j[0, 0]) / 3600.0, float(chk.have_j[0]) / 3600.0
     ok = bool(chk.allowed[0, 0])
-    note = "" if ok else f"battery {battery_pct:.1f}% ({have:.1f} Wh) cannot fly {d_out:.0f} m out, a period, {d_back:.0f} m home and keep {fleet.battery.reserve_pct:g}% (needs {need:.1f} Wh)"
+    note = (
+        ""
+        if ok
+        else f"battery {battery_pct:.1f}% ({have:.1f} Wh) cannot fly {d_out:.0f} m out, a period, {d_back:.0f} m home and keep {fleet.battery.reserve_pct:g}% (needs {need:.1f} Wh)"
+    )
     return BatteryDecision(ok, need, have, note)
 
 

@@ -37,9 +37,10 @@ import math
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 from ..config import Fleet, Vehicle
 from ..geo import distance_m
@@ -47,9 +48,18 @@ from ..geo import distance_m
 MAV_CMD_DO_REPOSITION = 192
 MAV_FRAME_GLOBAL_INT = 5
 MAV_DO_REPOSITION_FLAGS_CHANGE_MODE = 1
-MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
-                    5: "IN_PROGRESS", 6: "CANCELLED", 7: "COMMAND_LONG_ONLY", 8: "COMMAND_INT_ONLY",
-                    9: "COMMAND_UNSUPPORTED_MAV_FRAME"}
+MAV_RESULT_NAMES = {
+    0: "ACCEPTED",
+    1: "TEMPORARILY_REJECTED",
+    2: "DENIED",
+    3: "UNSUPPORTED",
+    4: "FAILED",
+    5: "IN_PROGRESS",
+    6: "CANCELLED",
+    7: "COMMAND_LONG_ONLY",
+    8: "COMMAND_INT_ONLY",
+    9: "COMMAND_UNSUPPORTED_MAV_FRAME",
+}
 
 
 @dataclass
@@ -100,10 +110,18 @@ class Telemetry:
     def snapshot(self) -> dict[str, Any]:
         now = time.monotonic()
         return {
-            "lat": self.lat, "lon": self.lon, "alt_amsl_m": self.alt_amsl_m, "rel_alt_m": self.rel_alt_m,
-            "battery_pct": self.battery_pct, "in_air": self.in_air, "armed": self.armed,
-            "flight_mode": self.flight_mode, "landed_state": self.landed_state, "health_ok": self.health_ok,
-            "armable": self.armable, "link_age_s": round(self.link_age_s(now), 3) if self.heartbeats else None,
+            "lat": self.lat,
+            "lon": self.lon,
+            "alt_amsl_m": self.alt_amsl_m,
+            "rel_alt_m": self.rel_alt_m,
+            "battery_pct": self.battery_pct,
+            "in_air": self.in_air,
+            "armed": self.armed,
+            "flight_mode": self.flight_mode,
+            "landed_state": self.landed_state,
+            "health_ok": self.health_ok,
+            "armable": self.armable,
+            "link_age_s": round(self.link_age_s(now), 3) if self.heartbeats else None,
             "position_age_s": round(now - self.position_at, 3) if math.isfinite(self.position_at) else None,
         }
 
@@ -162,7 +180,9 @@ class UavLink:
         cf.add_done_callback(self._release)
         return await asyncio.wait_for(asyncio.wrap_future(cf), timeout_s)
 
-    async def _command(self, name: str, fn: Callable[..., Any], *args: Any, timeout_s: float | None = None) -> CommandResult:
+    async def _command(
+        self, name: str, fn: Callable[..., Any], *args: Any, timeout_s: float | None = None
+    ) -> CommandResult:
         """A MAVSDK action call as a :class:`CommandResult` (ok when the plugin reports SUCCESS)."""
         timeout_s = self.fleet.timeouts.command_s if timeout_s is None else timeout_s
         t0 = time.monotonic()
@@ -171,8 +191,10 @@ class UavLink:
         try:
             await self._blocking(fn, *args, timeout_s=timeout_s)
             return CommandResult(self.id, name, True, "SUCCESS", time.monotonic() - t0)
-        except asyncio.TimeoutError:
-            return CommandResult(self.id, name, False, "TIMEOUT", time.monotonic() - t0, detail=f"no answer within {timeout_s:g} s")
+        except TimeoutError:
+            return CommandResult(
+                self.id, name, False, "TIMEOUT", time.monotonic() - t0, detail=f"no answer within {timeout_s:g} s"
+            )
         except WedgedError as err:
             return CommandResult(self.id, name, False, "WEDGED", time.monotonic() - t0, detail=str(err))
         except Exception as err:  # MAVSDK's ActionError etc.: the result enum says why
@@ -194,7 +216,7 @@ class UavLink:
         self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         try:
             await self._blocking(self._mavsdk.add_any_connection_with_handle, self.cfg.connection, timeout_s=timeout_s)
-        except asyncio.TimeoutError:
+        except TimeoutError:
             raise VehicleError(f"{self.id}: opening {self.cfg.connection} timed out") from None
         except ConnectionError as err:
             raise VehicleError(f"{self.id}: cannot open {self.cfg.connection}: {err}") from None
@@ -206,7 +228,7 @@ class UavLink:
         handle = self._mavsdk.first_autopilot_async(float(timeout_s), found)
         try:
             system = await asyncio.wait_for(fut, timeout_s + 1.0)
-        except asyncio.TimeoutError:
+        except TimeoutError:
             system = None
         finally:
             self._mavsdk.cancel_first_autopilot(handle)
@@ -214,10 +236,14 @@ class UavLink:
             raise VehicleError(f"{self.id}: no autopilot heard on {self.cfg.connection} within {timeout_s:g} s")
         seen = system.get_system_id()
         if seen != self.system_id:
-            raise VehicleError(f"{self.id}: autopilot on {self.cfg.connection} has system id {seen}, fleet file says {self.system_id}")
+            raise VehicleError(
+                f"{self.id}: autopilot on {self.cfg.connection} has system id {seen}, fleet file says {self.system_id}"
+            )
         self.autopilot = system.autopilot_type().name.lower()
         if self.cfg.autopilot != "auto" and self.autopilot != self.cfg.autopilot:
-            raise VehicleError(f"{self.id}: heartbeat says autopilot {self.autopilot}, fleet file says {self.cfg.autopilot}")
+            raise VehicleError(
+                f"{self.id}: heartbeat says autopilot {self.autopilot}, fleet file says {self.cfg.autopilot}"
+            )
         self._system = system
         self._subscribe(system)
 
@@ -228,7 +254,12 @@ class UavLink:
         from mavsdk.plugins.telemetry import Telemetry as TelemetryPlugin
 
         tel = self.tel
-        p = {"telemetry": TelemetryPlugin(system), "action": Action(system), "geofence": Geofence(system), "direct": MavlinkDirect(system)}
+        p = {
+            "telemetry": TelemetryPlugin(system),
+            "action": Action(system),
+            "geofence": Geofence(system),
+            "direct": MavlinkDirect(system),
+        }
         self._plugins = p
         t = p["telemetry"]
         now = time.monotonic
@@ -317,14 +348,20 @@ class UavLink:
         plugin's own error.
         """
         fn = getattr(self._plugins[plugin], method)
-        return await self._blocking(fn, *args, timeout_s=self.fleet.timeouts.command_s if timeout_s is None else timeout_s)
+        return await self._blocking(
+            fn, *args, timeout_s=self.fleet.timeouts.command_s if timeout_s is None else timeout_s
+        )
 
     # ------------------------------------------------------------------ actions
     async def arm(self) -> CommandResult:
         return await self._command("arm", self._plugins["action"].arm) if self._plugins else self._nc("arm")
 
     async def set_takeoff_altitude(self, rel_alt_m: float) -> CommandResult:
-        return await self._command("set_takeoff_altitude", self._plugins["action"].set_takeoff_altitude, float(rel_alt_m)) if self._plugins else self._nc("set_takeoff_altitude")
+        return (
+            await self._command("set_takeoff_altitude", self._plugins["action"].set_takeoff_altitude, float(rel_alt_m))
+            if self._plugins
+            else self._nc("set_takeoff_altitude")
+        )
 
     async def takeoff(self) -> CommandResult:
         return await self._command("takeoff", self._plugins["action"].takeoff) if self._plugins else self._nc("takeoff")
@@ -333,7 +370,9 @@ class UavLink:
         return await self._command("hold", self._plugins["action"].hold) if self._plugins else self._nc("hold")
 
     async def rtl(self) -> CommandResult:
-        return await self._command("rtl", self._plugins["action"].return_to_launch) if self._plugins else self._nc("rtl")
+        return (
+            await self._command("rtl", self._plugins["action"].return_to_launch) if self._plugins else self._nc("rtl")
+        )
 
     async def land(self) -> CommandResult:
         return await self._command("land", self._plugins["action"].land) if self._plugins else self._nc("land")
@@ -345,7 +384,9 @@ class UavLink:
     def _nc(self, name: str) -> CommandResult:
         return CommandResult(self.id, name, False, "NOT_CONNECTED", 0.0)
 
-    async def reposition(self, lat: float, lon: float, alt_amsl_m: float | None = None, speed_m_s: float = -1.0) -> CommandResult:
+    async def reposition(
+        self, lat: float, lon: float, alt_amsl_m: float | None = None, speed_m_s: float = -1.0
+    ) -> CommandResult:
         """DO_REPOSITION (192) as COMMAND_INT, frame MAV_FRAME_GLOBAL_INT, through MavlinkDirect; ok iff ACCEPTED.
 
         The caller (the controller) has already checked the target against the
@@ -357,25 +398,41 @@ class UavLink:
         from mavsdk.plugins.mavlink_direct import MavlinkMessage
 
         fields = {
-            "target_system": self.system_id, "target_component": 1, "frame": MAV_FRAME_GLOBAL_INT,
-            "command": MAV_CMD_DO_REPOSITION, "current": 0, "autocontinue": 0,
-            "param1": float(speed_m_s), "param2": float(MAV_DO_REPOSITION_FLAGS_CHANGE_MODE), "param3": 0.0,
+            "target_system": self.system_id,
+            "target_component": 1,
+            "frame": MAV_FRAME_GLOBAL_INT,
+            "command": MAV_CMD_DO_REPOSITION,
+            "current": 0,
+            "autocontinue": 0,
+            "param1": float(speed_m_s),
+            "param2": float(MAV_DO_REPOSITION_FLAGS_CHANGE_MODE),
+            "param3": 0.0,
             "param4": 0.0,  # yaw: JSON has no NaN ("keep yaw"); a multicopter BS does not care where it points
-            "x": int(round(lat * 1e7)), "y": int(round(lon * 1e7)), "z": alt,
+            "x": int(round(lat * 1e7)),
+            "y": int(round(lon * 1e7)),
+            "z": alt,
         }
-        msg = MavlinkMessage(message_name="COMMAND_INT", target_system_id=self.system_id, target_component_id=1,
-                             fields_json=json.dumps(fields))
+        msg = MavlinkMessage(
+            message_name="COMMAND_INT",
+            target_system_id=self.system_id,
+            target_component_id=1,
+            fields_json=json.dumps(fields),
+        )
         t0 = time.monotonic()
         timeout_s = self.fleet.timeouts.command_s
         try:
             ack = await self._blocking(self._plugins["direct"].send_command, msg, timeout_s=timeout_s)
-        except asyncio.TimeoutError:
-            return CommandResult(self.id, "reposition", False, "TIMEOUT", time.monotonic() - t0, detail=f"no ACK within {timeout_s:g} s")
+        except TimeoutError:
+            return CommandResult(
+                self.id, "reposition", False, "TIMEOUT", time.monotonic() - t0, detail=f"no ACK within {timeout_s:g} s"
+            )
         except WedgedError as err:
             return CommandResult(self.id, "reposition", False, "WEDGED", time.monotonic() - t0, detail=str(err))
         except Exception as err:  # MavlinkDirectError: no final ACK (MAVSDK's own retries ran out)
             res = getattr(getattr(err, "result", None), "name", type(err).__name__)
-            return CommandResult(self.id, "reposition", False, f"NO_ACK_{res}", time.monotonic() - t0, detail=str(err)[:200])
+            return CommandResult(
+                self.id, "reposition", False, f"NO_ACK_{res}", time.monotonic() - t0, detail=str(err)[:200]
+            )
         latency = time.monotonic() - t0
         try:
             ack_fields = json.loads(ack.fields_json)
@@ -404,13 +461,23 @@ class UavLink:
         if not up.ok:
             return up
         try:
-            got = await self._blocking(self._plugins["geofence"].download_geofence, timeout_s=self.fleet.timeouts.command_s)
+            got = await self._blocking(
+                self._plugins["geofence"].download_geofence, timeout_s=self.fleet.timeouts.command_s
+            )
         except Exception as err:
             res = getattr(getattr(err, "result", None), "name", type(err).__name__)
-            return CommandResult(self.id, "fence", False, f"READBACK_{res}", time.monotonic() - t0, detail=str(err)[:200])
+            return CommandResult(
+                self.id, "fence", False, f"READBACK_{res}", time.monotonic() - t0, detail=str(err)[:200]
+            )
         problem = fence_mismatch(want, got.polygons)
-        return CommandResult(self.id, "fence", problem is None, "SUCCESS" if problem is None else "MISMATCH",
-                             time.monotonic() - t0, detail=problem or f"{len(want)} polygon(s) read back equal")
+        return CommandResult(
+            self.id,
+            "fence",
+            problem is None,
+            "SUCCESS" if problem is None else "MISMATCH",
+            time.monotonic() - t0,
+            detail=problem or f"{len(want)} polygon(s) read back equal",
+        )
 
     # ------------------------------------------------------------------ teardown
     async def close(self, timeout_s: float = 5.0) -> None:
@@ -435,7 +502,7 @@ class UavLink:
             loop = asyncio.get_running_loop()
             try:
                 await asyncio.wait_for(loop.run_in_executor(self._pool, destroy), timeout_s)
-            except (asyncio.TimeoutError, RuntimeError):
+            except (TimeoutError, RuntimeError):
                 pass
         self._pool.shutdown(wait=False, cancel_futures=True)
 
@@ -452,7 +519,11 @@ def fence_mismatch(want: list[Any], got: list[Any], tol_deg: float = 2e-7) -> st
         if int(w.fence_type) != int(g.fence_type):
             return f"polygon {i}: type {w.fence_type.name} uploaded, {g.fence_type.name} read back"
         gp = list(g.points)
-        if len(gp) > 1 and (gp[0].latitude_deg, gp[0].longitude_deg) == (gp[-1].latitude_deg, gp[-1].longitude_deg) and len(gp) == len(w.points) + 1:
+        if (
+            len(gp) > 1
+            and (gp[0].latitude_deg, gp[0].longitude_deg) == (gp[-1].latitude_deg, gp[-1].longitude_deg)
+            and len(gp) == len(w.points) + 1
+        ):
             gp = gp[:-1]
         if len(gp) != len(w.points):
             return f"polygon {i}: {len(w.points)} vertices uploaded, {len(gp)} read back"

@@ -19,8 +19,8 @@ cost; chosen pairs at ``big`` are then dropped (or make the problem infeasible).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray

@@ -68,7 +68,7 @@ class UEClusterer:
         self.n_init = n_init
         self.n_threads = n_threads
 
-    def fit(self, xy_m: ArrayLike) -> "UEClusterer":
+    def fit(self, xy_m: ArrayLike) -> UEClusterer:
         if self.n_clusters < 1:
             raise ValueError(f"n_clusters must be >= 1, got {self.n_clusters}")
         xy = _as_xy(xy_m)
@@ -87,7 +87,9 @@ class UEClusterer:
             self.cluster_centers_ = distinct.copy()
             return self
         # Elkan's triangle-inequality bounds pay off with many centres (N = 1e5, n = 200: 7.5 s -> 4.9 s).
-        km = KMeans(n_clusters=k, n_init=self.n_init, random_state=self.seed, algorithm="elkan" if k >= 100 else "lloyd")
+        km = KMeans(
+            n_clusters=k, n_init=self.n_init, random_state=self.seed, algorithm="elkan" if k >= 100 else "lloyd"
+        )
         with warnings.catch_warnings(), threadpool_limits(self.n_threads):
             warnings.simplefilter("ignore")  # ConvergenceWarning on heavy duplicates is expected and harmless
             km.fit(xy)
@@ -103,7 +105,9 @@ class UEClusterer:
         return self.fit(xy_m).labels_
 
 
-def cluster_ues(xy_m: ArrayLike, n_clusters: int, seed: int = 0, n_init: int = 1) -> tuple[NDArray[np.int_], NDArray[np.float64]]:
+def cluster_ues(
+    xy_m: ArrayLike, n_clusters: int, seed: int = 0, n_init: int = 1
+) -> tuple[NDArray[np.int_], NDArray[np.float64]]:
     """Labels and centres (local metres) of :class:`UEClusterer`."""
     c = UEClusterer(n_clusters, seed=seed, n_init=n_init).fit(xy_m)
     return c.labels_, c.cluster_centers_

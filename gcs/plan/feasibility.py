@@ -13,8 +13,8 @@ minus transit) is deliberately conservative.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -53,10 +53,16 @@ def battery_check(
     back = np.asarray(target_to_home_m, dtype=float)
     n = len(pct)
     if out.shape != back.shape or (out.ndim != 2) or out.shape[0] != n or len(airframes) != n:
-        raise ValueError(f"shapes disagree: battery {pct.shape}, to_target {out.shape}, to_home {back.shape}, {len(airframes)} airframes")
+        raise ValueError(
+            f"shapes disagree: battery {pct.shape}, to_target {out.shape}, to_home {back.shape}, {len(airframes)} airframes"
+        )
     cap = np.array([battery_energy_j(a) for a in airframes])
     hover = np.array([hover_power_w(a) * period_s for a in airframes])
-    fly = np.vstack([flight_energy_j(out[i], airframes[i]) + flight_energy_j(back[i], airframes[i]) for i in range(n)]) if n else np.zeros(out.shape)
+    fly = (
+        np.vstack([flight_energy_j(out[i], airframes[i]) + flight_energy_j(back[i], airframes[i]) for i in range(n)])
+        if n
+        else np.zeros(out.shape)
+    )
     need = fly + hover[:, None] + (reserve_pct / 100.0 * cap)[:, None]
     have = pct / 100.0 * cap
     return BatteryCheck(need <= have[:, None], need, have)

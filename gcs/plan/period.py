@@ -21,17 +21,17 @@ Steps (paper, Section III-C, steps 5-6, plus the safety a real fleet needs):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from functools import lru_cache
-from typing import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gcs.config import Airframe, Fleet, Geofence
-from gcs.fence import Fence
 from gcs.energy import flight_energy_j
 from gcs.errors import InfeasibleError, InputError
+from gcs.fence import Fence
 from gcs.geo import distance_m, pairwise_distance_m
 
 from .assign import solve_assignment
@@ -110,7 +110,9 @@ def fence_of(geofence: Geofence) -> Fence:
     """``geofence.fence()``, built once per distinct fence: building the pyproj frame costs ~0.1 s,
     more than the rest of a small period's plan."""
     return _cached_fence(
-        tuple(map(tuple, geofence.inclusion)), tuple(tuple(map(tuple, z)) for z in geofence.exclusions), float(geofence.margin_m)
+        tuple(map(tuple, geofence.inclusion)),
+        tuple(tuple(map(tuple, z)) for z in geofence.exclusions),
+        float(geofence.margin_m),
     )
 
 
@@ -153,7 +155,15 @@ def assign_positions(
     energy = np.asarray(flight_energy_j(dist, a), dtype=float)
     res = solve_assignment(dist if cost == "distance" else energy, allowed, row_names=row_names, col_names=col_names)
     order = np.argsort(res.rows)
-    pairs = [(int(res.rows[k]), int(res.cols[k]), float(dist[res.rows[k], res.cols[k]]), float(energy[res.rows[k], res.cols[k]])) for k in order]
+    pairs = [
+        (
+            int(res.rows[k]),
+            int(res.cols[k]),
+            float(dist[res.rows[k], res.cols[k]]),
+            float(energy[res.rows[k], res.cols[k]]),
+        )
+        for k in order
+    ]
     return pairs, float(sum(p[2] for p in pairs)), float(sum(p[3] for p in pairs))
 
 
@@ -201,10 +211,14 @@ def plan_period(ue_latlon: np.ndarray, uavs: Sequence[UavState], fleet: Fleet, *
     xy = frame.points_xy(ue[:, 0], ue[:, 1])
     clusterer = UEClusterer(len(uavs), seed=fleet.placement.seed).fit(xy)
     if clusterer.n_clusters_ < len(uavs):
-        notes.append(f"only {clusterer.n_clusters_} distinct UE position(s) for {len(uavs)} UAV-BSs: {len(uavs) - clusterer.n_clusters_} get no target")
+        notes.append(
+            f"only {clusterer.n_clusters_} distinct UE position(s) for {len(uavs)} UAV-BSs: {len(uavs) - clusterer.n_clusters_} get no target"
+        )
     placer = DensityAwarePlacement(radius, capacity, seed=fleet.placement.seed).fit(xy, clusterer.labels_)
     if "approx" in placer.methods_:
-        notes.append(f"{placer.methods_.count('approx')} cluster(s) too dense for the exact placement; used the approximate one")
+        notes.append(
+            f"{placer.methods_.count('approx')} cluster(s) too dense for the exact placement; used the approximate one"
+        )
     tgt_ll = frame.points_latlon(placer.centers_)
 
     # 4: fence.
@@ -212,7 +226,9 @@ def plan_period(ue_latlon: np.ndarray, uavs: Sequence[UavState], fleet: Fleet, *
     for j in np.flatnonzero(~inside):
         lat, lon = fence.nearest_allowed(float(tgt_ll[j, 0]), float(tgt_ll[j, 1]))
         moved = float(distance_m(tgt_ll[j, 0], tgt_ll[j, 1], lat, lon))
-        notes.append(f"target {j} at ({tgt_ll[j, 0]:.6f}, {tgt_ll[j, 1]:.6f}) is outside the geofence: moved {moved:.0f} m to ({lat:.6f}, {lon:.6f})")
+        notes.append(
+            f"target {j} at ({tgt_ll[j, 0]:.6f}, {tgt_ll[j, 1]:.6f}) is outside the geofence: moved {moved:.0f} m to ({lat:.6f}, {lon:.6f})"
+        )
         tgt_ll[j] = (lat, lon)
     tgt_xy = frame.points_xy(tgt_ll[:, 0], tgt_ll[:, 1])
 
@@ -221,24 +237,34 @@ def plan_period(ue_latlon: np.ndarray, uavs: Sequence[UavState], fleet: Fleet, *
     home = np.array([[u.home_lat, u.home_lon] for u in uavs])
     dist = pairwise_distance_m(cur[:, 0], cur[:, 1], tgt_ll[:, 0], tgt_ll[:, 1])
     to_home = pairwise_distance_m(home[:, 0], home[:, 1], tgt_ll[:, 0], tgt_ll[:, 1])
-    check = battery_check([u.battery_pct for u in uavs], dist, to_home, airframes, fleet.period_s, fleet.battery.reserve_pct)
+    check = battery_check(
+        [u.battery_pct for u in uavs], dist, to_home, airframes, fleet.period_s, fleet.battery.reserve_pct
+    )
     energy = _cost_matrix(dist, airframes)
     # Fence on the legs: a straight flight must not cross an exclusion zone or leave a concave fence.
     start = cur.copy()
     for i in np.flatnonzero(~np.atleast_1d(fence.contains(cur[:, 0], cur[:, 1]))):
         start[i] = fence.nearest_allowed(float(cur[i, 0]), float(cur[i, 1]))
-        notes.append(f"{ids[i]}: current position ({cur[i, 0]:.6f}, {cur[i, 1]:.6f}) is outside the geofence; legs checked from the nearest allowed point")
+        notes.append(
+            f"{ids[i]}: current position ({cur[i, 0]:.6f}, {cur[i, 1]:.6f}) is outside the geofence; legs checked from the nearest allowed point"
+        )
     path_ok = fence.path_allowed(start[:, :1], start[:, 1:], tgt_ll[None, :, 0], tgt_ll[None, :, 1])
     for i in np.flatnonzero(~path_ok.all(axis=1)):
         bad = np.flatnonzero(~path_ok[i])
-        notes.append(f"{ids[i]}: straight leg to target(s) {', '.join(map(str, bad))} leaves the allowed area (exclusion zone or fence edge)")
+        notes.append(
+            f"{ids[i]}: straight leg to target(s) {', '.join(map(str, bad))} leaves the allowed area (exclusion zone or fence edge)"
+        )
     allowed = check.allowed & path_ok
     for i in np.flatnonzero(~check.allowed.all(axis=1)):
         bad = np.flatnonzero(~check.allowed[i])
         if len(bad) == len(tgt_ll):
-            notes.append(f"{ids[i]}: battery {uavs[i].battery_pct:.0f}% cannot afford any target ({check.reason(i, int(bad[np.argmin(check.need_j[i, bad])]))})")
+            notes.append(
+                f"{ids[i]}: battery {uavs[i].battery_pct:.0f}% cannot afford any target ({check.reason(i, int(bad[np.argmin(check.need_j[i, bad])]))})"
+            )
         else:
-            notes.append(f"{ids[i]}: battery excludes target(s) {', '.join(map(str, bad))} ({check.reason(i, int(bad[0]))})")
+            notes.append(
+                f"{ids[i]}: battery excludes target(s) {', '.join(map(str, bad))} ({check.reason(i, int(bad[0]))})"
+            )
 
     # 6: Kuhn-Munkres over the allowed pairs.
     res = solve_assignment(dist if cost == "distance" else energy, allowed, partial=True)
@@ -249,7 +275,10 @@ def plan_period(ue_latlon: np.ndarray, uavs: Sequence[UavState], fleet: Fleet, *
     served = np.zeros(len(tgt_ll), dtype=int)
     np.add.at(served, flown[serving_flown[serving_flown >= 0]], 1)
     sizes = np.bincount(clusterer.labels_, minlength=len(tgt_ll))
-    targets = tuple(Target(float(tgt_ll[j, 0]), float(tgt_ll[j, 1]), radius, int(served[j]), int(sizes[j])) for j in range(len(tgt_ll)))
+    targets = tuple(
+        Target(float(tgt_ll[j, 0]), float(tgt_ll[j, 1]), radius, int(served[j]), int(sizes[j]))
+        for j in range(len(tgt_ll))
+    )
     coverage = float(np.count_nonzero(serving_flown >= 0) / len(ue))
     pairs = tuple(
         sorted(

@@ -59,7 +59,9 @@ def close_pair_count(xy_m: ArrayLike, radius_m: float) -> int:
     return int(tree.count_neighbors(tree, 2.0 * radius_m)) - len(xy)
 
 
-def max_coverage_disk_exact(xy_m: ArrayLike, radius_m: float, capacity: int | None = None) -> tuple[NDArray[np.float64], int]:
+def max_coverage_disk_exact(
+    xy_m: ArrayLike, radius_m: float, capacity: int | None = None
+) -> tuple[NDArray[np.float64], int]:
     """Centre (x, y) of a disk of ``radius_m`` covering the most points, and that count (exact).
 
     Two shortcuts keep it exact and make it fast on crowds:
@@ -147,7 +149,9 @@ def _recentre(xy: NDArray[np.float64], centre: NDArray[np.float64], radius_m: fl
     return centre, count
 
 
-def max_coverage_disk_approx(xy_m: ArrayLike, radius_m: float, max_candidates: int = 2000, seed: int = 0) -> tuple[NDArray[np.float64], int]:
+def max_coverage_disk_approx(
+    xy_m: ArrayLike, radius_m: float, max_candidates: int = 2000, seed: int = 0
+) -> tuple[NDArray[np.float64], int]:
     """Best disk centred on a UE (at most ``max_candidates`` sampled) or on the centroid.
 
     No worst-case guarantee is claimed; ``gcs bench plan`` and
@@ -190,7 +194,15 @@ class DensityAwarePlacement:
         where a cheap candidate already reached ``capacity``, which is optimal for the capped objective).
     """
 
-    def __init__(self, radius_m: float, capacity: int, method: str = "exact", max_pairs: int = 2_000_000, seed: int = 0, cap_search: bool = True) -> None:
+    def __init__(
+        self,
+        radius_m: float,
+        capacity: int,
+        method: str = "exact",
+        max_pairs: int = 2_000_000,
+        seed: int = 0,
+        cap_search: bool = True,
+    ) -> None:
         self.radius_m = radius_m
         self.capacity = capacity
         self.method = method
@@ -198,7 +210,7 @@ class DensityAwarePlacement:
         self.seed = seed
         self.cap_search = cap_search
 
-    def fit(self, xy_m: ArrayLike, labels: ArrayLike) -> "DensityAwarePlacement":
+    def fit(self, xy_m: ArrayLike, labels: ArrayLike) -> DensityAwarePlacement:
         if self.method not in ("exact", "approx", "centroid"):
             raise ValueError(f"unknown placement method {self.method!r}")
         if self.capacity < 1:
@@ -226,10 +238,16 @@ class DensityAwarePlacement:
                     centers[c], covered[c] = centre, n_in
                     methods.append("exact")
                     continue
-            if method == "exact" and len(pts) * (len(pts) - 1) > self.max_pairs and close_pair_count(pts, self.radius_m) > self.max_pairs:
+            if (
+                method == "exact"
+                and len(pts) * (len(pts) - 1) > self.max_pairs
+                and close_pair_count(pts, self.radius_m) > self.max_pairs
+            ):
                 method = "approx"
             if method == "exact":
-                centers[c], covered[c] = max_coverage_disk_exact(pts, self.radius_m, self.capacity if self.cap_search else None)
+                centers[c], covered[c] = max_coverage_disk_exact(
+                    pts, self.radius_m, self.capacity if self.cap_search else None
+                )
             elif method == "approx":
                 centers[c], covered[c] = max_coverage_disk_approx(pts, self.radius_m, seed=self.seed)
             else:
@@ -265,7 +283,9 @@ def serve_ues(ue_xy_m: ArrayLike, centers_xy_m: ArrayLike, radius_m: float, capa
     src, sink = 0, 1 + k + n
     rows = np.concatenate([np.zeros(k, dtype=int), 1 + e_uav, 1 + k + np.arange(n)])
     cols = np.concatenate([1 + np.arange(k), 1 + k + e_ue, np.full(n, sink)])
-    caps = np.concatenate([np.full(k, capacity), np.ones(len(e_uav), dtype=int), np.ones(n, dtype=int)]).astype(np.int32)
+    caps = np.concatenate([np.full(k, capacity), np.ones(len(e_uav), dtype=int), np.ones(n, dtype=int)]).astype(
+        np.int32
+    )
     graph = coo_matrix((caps, (rows, cols)), shape=(sink + 1, sink + 1)).tocsr()
     flow = maximum_flow(graph, src, sink).flow.tocoo()
     sel = (flow.data > 0) & (flow.row >= 1) & (flow.row <= k) & (flow.col > k) & (flow.col < sink)

@@ -67,13 +67,17 @@ def los_probability(elevation_deg: ArrayLike, env: Environment) -> NDArray[np.fl
     return np.asarray(1.0 / (1.0 + env.a * np.exp(-env.b * (theta - env.a))), dtype=float)
 
 
-def mean_path_loss_db(altitude_m: float, ground_distance_m: ArrayLike, carrier_hz: float, env: Environment) -> NDArray[np.float64]:
+def mean_path_loss_db(
+    altitude_m: float, ground_distance_m: ArrayLike, carrier_hz: float, env: Environment
+) -> NDArray[np.float64]:
     """Mean air-to-ground path loss (dB) at horizontal distance ``ground_distance_m`` from the UAV's nadir."""
     r = np.asarray(ground_distance_m, dtype=float)
     d = np.hypot(altitude_m, r)
     theta = np.degrees(np.arctan2(altitude_m, r))
     p = los_probability(theta, env)
-    return np.asarray(free_space_path_loss_db(d, carrier_hz) + p * env.eta_los_db + (1.0 - p) * env.eta_nlos_db, dtype=float)
+    return np.asarray(
+        free_space_path_loss_db(d, carrier_hz) + p * env.eta_los_db + (1.0 - p) * env.eta_nlos_db, dtype=float
+    )
 
 
 def coverage_radius_m(altitude_m: float, placement: Placement) -> float:

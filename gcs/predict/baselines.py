@@ -23,14 +23,14 @@ class _Baseline:
     def get_params(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in self._param_names}
 
-    def fit(self, X: NDArray, Y: NDArray, progress: bool = False) -> "_Baseline":
+    def fit(self, X: NDArray, Y: NDArray, progress: bool = False) -> _Baseline:
         self.horizon_steps = int(np.asarray(Y).shape[1])
         return self
 
     def state_arrays(self) -> dict[str, NDArray]:
         return {}
 
-    def load_arrays(self, a: dict[str, NDArray]) -> "_Baseline":
+    def load_arrays(self, a: dict[str, NDArray]) -> _Baseline:
         return self
 
 
@@ -112,7 +112,7 @@ class KalmanCV(_Baseline):
         k = np.arange(1, self.horizon_steps + 1, dtype=float)
         return p[:, None, :] + k[None, :, None] * v[:, None, :]
 
-    def fit(self, X: NDArray, Y: NDArray, progress: bool = False) -> "KalmanCV":
+    def fit(self, X: NDArray, Y: NDArray, progress: bool = False) -> KalmanCV:
         super().fit(X, Y)
         if self.q_over_r is None:
             X = np.asarray(X, dtype=float)

@@ -72,7 +72,9 @@ def spectral_radius_of(W: sp.spmatrix) -> float:
     if n <= 400:
         return float(np.abs(np.linalg.eigvals(W.toarray())).max())
     try:
-        vals = scipy.sparse.linalg.eigs(W, k=1, which="LM", return_eigenvectors=False, v0=np.ones(n), tol=1e-6, maxiter=20 * n)
+        vals = scipy.sparse.linalg.eigs(
+            W, k=1, which="LM", return_eigenvectors=False, v0=np.ones(n), tol=1e-6, maxiter=20 * n
+        )
         return float(np.abs(vals).max())
     except scipy.sparse.linalg.ArpackNoConvergence:
         return float(np.abs(np.linalg.eigvals(W.toarray())).max())
@@ -84,12 +86,30 @@ class EchoStateNetwork:
     kind = "esn"
 
     # Defaults from ``gcs predict search`` on the GeoLife training users (docs/prediction.md, "Hyper-parameters").
-    def __init__(self, n_reservoir: int = 500, spectral_radius: float = 0.6, leak_rate: float = 0.6,
-                 input_scaling: float = 0.9, bias_scaling: float = 0.2, connectivity: int = 10, ridge: float | None = None,
-                 mode: str = "direct", ema_beta: float = 0.04, residual: bool = True, gate: bool = True,
-                 washout: int = 50, ar_every: int = 5, chunk_size: int | None = None, step_s: float = 3.0, seed: int = 0,
-                 dtype: str = "float32", leak_spread: float = 0.0, weight_power: float = 2.0,
-                 speed_bins_mps: tuple[float, ...] | list[float] = (), normalise: bool = True) -> None:
+    def __init__(
+        self,
+        n_reservoir: int = 500,
+        spectral_radius: float = 0.6,
+        leak_rate: float = 0.6,
+        input_scaling: float = 0.9,
+        bias_scaling: float = 0.2,
+        connectivity: int = 10,
+        ridge: float | None = None,
+        mode: str = "direct",
+        ema_beta: float = 0.04,
+        residual: bool = True,
+        gate: bool = True,
+        washout: int = 50,
+        ar_every: int = 5,
+        chunk_size: int | None = None,
+        step_s: float = 3.0,
+        seed: int = 0,
+        dtype: str = "float32",
+        leak_spread: float = 0.0,
+        weight_power: float = 2.0,
+        speed_bins_mps: tuple[float, ...] | list[float] = (),
+        normalise: bool = True,
+    ) -> None:
         self.n_reservoir = n_reservoir
         self.spectral_radius = spectral_radius
         self.leak_rate = leak_rate
@@ -114,12 +134,34 @@ class EchoStateNetwork:
 
     # ------------------------------------------------------------------ parameters
     def get_params(self) -> dict[str, Any]:
-        return {k: getattr(self, k) for k in ("n_reservoir", "spectral_radius", "leak_rate", "input_scaling", "bias_scaling",
-                                               "connectivity", "ridge", "mode", "ema_beta", "residual", "gate", "washout",
-                                               "ar_every", "chunk_size", "step_s", "seed", "dtype", "leak_spread", "weight_power",
-                                               "speed_bins_mps", "normalise")}
+        return {
+            k: getattr(self, k)
+            for k in (
+                "n_reservoir",
+                "spectral_radius",
+                "leak_rate",
+                "input_scaling",
+                "bias_scaling",
+                "connectivity",
+                "ridge",
+                "mode",
+                "ema_beta",
+                "residual",
+                "gate",
+                "washout",
+                "ar_every",
+                "chunk_size",
+                "step_s",
+                "seed",
+                "dtype",
+                "leak_spread",
+                "weight_power",
+                "speed_bins_mps",
+                "normalise",
+            )
+        }
 
-    def set_params(self, **params: Any) -> "EchoStateNetwork":
+    def set_params(self, **params: Any) -> EchoStateNetwork:
         for k, v in params.items():
             if k not in self.get_params():
                 raise ValueError(f"unknown ESN parameter {k!r}")
@@ -160,16 +202,28 @@ class EchoStateNetwork:
         if self.dtype not in ("float32", "float64"):
             raise ValueError(f"dtype must be float32 or float64, got {self.dtype!r}")
         # per-unit leak rates: leak_rate * 10**U(-leak_spread, 0) (several memory time scales), drawn from seed + 1
-        r = np.random.default_rng(self.seed + 1).uniform(-self.leak_spread, 0.0, self.n_reservoir) if self.leak_spread > 0 else 0.0
+        r = (
+            np.random.default_rng(self.seed + 1).uniform(-self.leak_spread, 0.0, self.n_reservoir)
+            if self.leak_spread > 0
+            else 0.0
+        )
         self._leak = (self.leak_rate * 10.0 ** np.broadcast_to(r, (self.n_reservoir,))).astype(self.dtype)
-        self._W_aug = sp.hstack([self.W_, sp.csr_matrix(self.W_in_), sp.csr_matrix(self.b_[:, None])], format="csr").astype(self.dtype)
+        self._W_aug = sp.hstack(
+            [self.W_, sp.csr_matrix(self.W_in_), sp.csr_matrix(self.b_[:, None])], format="csr"
+        ).astype(self.dtype)
 
     # ------------------------------------------------------------------ dynamics
     def init_state(self, n: int) -> tuple[NDArray[np.float64], KinState, NDArray[np.float64]]:
         """Fresh ``(x, kin, u)`` for ``n`` UEs: zero reservoir, empty encoder, zero last input."""
-        return np.zeros((n, self.n_reservoir), dtype=self.dtype), KinState.zeros(n, self.normalise), np.zeros((n, N_INPUTS))
+        return (
+            np.zeros((n, self.n_reservoir), dtype=self.dtype),
+            KinState.zeros(n, self.normalise),
+            np.zeros((n, N_INPUTS)),
+        )
 
-    def step(self, x: NDArray[np.float64], kin: KinState, d_m: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def step(
+        self, x: NDArray[np.float64], kin: KinState, d_m: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Advance ``n`` UEs by one displacement each: returns new ``(x, u)``; ``kin`` advances in place."""
         u = encode(kin, d_m, self.step_s, self.ema_beta)
         z = np.hstack([x, u, np.ones((x.shape[0], 1))]).astype(self.dtype).T
@@ -194,7 +248,7 @@ class EchoStateNetwork:
         a = self._leak[:, None]
         kept = []
         for t in range(Ut.shape[0]):
-            z[N:N + N_INPUTS] = Ut[t]
+            z[N : N + N_INPUTS] = Ut[t]
             pre = self._W_aug @ z
             np.tanh(pre, out=pre)
             xT *= 1.0 - a
@@ -212,7 +266,7 @@ class EchoStateNetwork:
         return np.hstack([x.astype(float), u, np.ones((x.shape[0], 1))])
 
     # ------------------------------------------------------------------ training
-    def fit(self, X: NDArray[np.float64], Y: NDArray[np.float64], progress: bool = False) -> "EchoStateNetwork":
+    def fit(self, X: NDArray[np.float64], Y: NDArray[np.float64], progress: bool = False) -> EchoStateNetwork:
         """Train the readout on windows ``X`` (n, H, 2) -> ``Y`` (n, F, 2) (metres, relative to X's last point)."""
         X = np.asarray(X, dtype=float)
         Y = np.asarray(Y, dtype=float)
@@ -221,7 +275,9 @@ class EchoStateNetwork:
         self.solve(*self.accumulate(X, Y, progress))
         return self
 
-    def accumulate(self, X: NDArray[np.float64], Y: NDArray[np.float64], progress: bool = False) -> tuple[NDArray, NDArray, float, NDArray]:
+    def accumulate(
+        self, X: NDArray[np.float64], Y: NDArray[np.float64], progress: bool = False
+    ) -> tuple[NDArray, NDArray, float, NDArray]:
         """Normal equations ``(A, B, weight_sum, log_scales)`` over ``X, Y`` in chunks of ``chunk_size`` windows.
 
         Separate from :meth:`solve` so a search can try many ``ridge`` values on one pass.
@@ -238,9 +294,15 @@ class EchoStateNetwork:
         rows = np.zeros(nb)
         log_scales = []
         cs = self._chunk() if self.mode == "direct" else max(16, self._chunk() // 4)
-        for c0 in tqdm(range(0, X.shape[0], cs), desc=f"ESN N_x={self.n_reservoir} fit", unit="chunk", disable=not progress,
-                       file=sys.stderr, leave=False):
-            Xc, Yc = X[c0:c0 + cs], Y[c0:c0 + cs]
+        for c0 in tqdm(
+            range(0, X.shape[0], cs),
+            desc=f"ESN N_x={self.n_reservoir} fit",
+            unit="chunk",
+            disable=not progress,
+            file=sys.stderr,
+            leave=False,
+        ):
+            Xc, Yc = X[c0 : c0 + cs], Y[c0 : c0 + cs]
             if self.mode == "direct":
                 x, kin, u = self.run(Xc)
                 F = self.features(x, u)
@@ -253,7 +315,7 @@ class EchoStateNetwork:
                 F, T, ls, S = self._ar_samples(Xc, Yc)
             # rows weighted by S**weight_power (S the speed scale that normalised the target): with power 2 the
             # loss is in metres, not scale units, so a standing UE (tiny S) cannot dominate with huge targets
-            w = S ** self.weight_power
+            w = S**self.weight_power
             sw = np.sqrt(w)[:, None]
             F, T = F * sw, T * sw
             bins = self._bins(ls)
@@ -273,7 +335,7 @@ class EchoStateNetwork:
             return np.zeros(log_scale.shape[0], dtype=np.int64)
         return np.searchsorted(np.asarray(self.speed_bins_mps), np.exp(2.0 * log_scale), side="right")
 
-    def solve(self, A: NDArray, B: NDArray, rows: NDArray, log_scales: NDArray) -> "EchoStateNetwork":
+    def solve(self, A: NDArray, B: NDArray, rows: NDArray, log_scales: NDArray) -> EchoStateNetwork:
         """Per speed bin ``W_out = (A / rows + ridge I)^-1 B / rows``; a bin without samples gets the pooled readout."""
         rows = np.atleast_1d(np.asarray(rows, dtype=float))
         if rows.sum() <= 0:
@@ -289,7 +351,9 @@ class EchoStateNetwork:
 
         pooled = one(A.sum(axis=0), B.sum(axis=0), rows.sum()) if (rows <= 0).any() else None
         self.W_out_ = np.stack([one(A[b], B[b], rows[b]) if rows[b] > 0 else pooled for b in range(A.shape[0])])
-        self.log_scale_range_ = np.quantile(log_scales, [0.005, 0.995]) if log_scales.size else np.array([-np.inf, np.inf])
+        self.log_scale_range_ = (
+            np.quantile(log_scales, [0.005, 0.995]) if log_scales.size else np.array([-np.inf, np.inf])
+        )
         self.n_train_samples_ = int(log_scales.size)
         return self
 
@@ -326,8 +390,9 @@ class EchoStateNetwork:
         return np.vstack(feats), np.vstack(targets), np.concatenate(ls), np.concatenate(scales)
 
     # ------------------------------------------------------------------ prediction
-    def predict_from_state(self, x: NDArray[np.float64], kin: KinState, u: NDArray[np.float64],
-                           horizon_steps: int | None = None) -> NDArray[np.float64]:
+    def predict_from_state(
+        self, x: NDArray[np.float64], kin: KinState, u: NDArray[np.float64], horizon_steps: int | None = None
+    ) -> NDArray[np.float64]:
         """Future positions (n, horizon, 2) relative to the current point, from reservoir/encoder state.
 
         ``direct`` mode costs one matrix product (the readout); ``autoregressive``
@@ -382,20 +447,33 @@ class EchoStateNetwork:
         _check_xy(X)
         out = np.empty((X.shape[0], self.horizon_steps_, 2))
         cs = self._chunk()
-        for c0 in tqdm(range(0, X.shape[0], cs), desc="ESN predict", unit="chunk", disable=not progress,
-                       file=sys.stderr, leave=False):
-            x, kin, u = self.run(X[c0:c0 + cs])
-            out[c0:c0 + cs] = self.predict_from_state(x, kin, u)
+        for c0 in tqdm(
+            range(0, X.shape[0], cs),
+            desc="ESN predict",
+            unit="chunk",
+            disable=not progress,
+            file=sys.stderr,
+            leave=False,
+        ):
+            x, kin, u = self.run(X[c0 : c0 + cs])
+            out[c0 : c0 + cs] = self.predict_from_state(x, kin, u)
         return out
 
     # ------------------------------------------------------------------ persistence
     def state_arrays(self) -> dict[str, NDArray]:
         """Learned arrays for :mod:`gcs.predict.model_io` (sparse ``W`` as CSR parts)."""
-        return {"W_in": self.W_in_, "b": self.b_, "W_data": self.W_.data, "W_indices": self.W_.indices,
-                "W_indptr": self.W_.indptr, "W_out": self.W_out_, "log_scale_range": self.log_scale_range_,
-                "shape": np.array([self.history_steps_, self.horizon_steps_])}
+        return {
+            "W_in": self.W_in_,
+            "b": self.b_,
+            "W_data": self.W_.data,
+            "W_indices": self.W_.indices,
+            "W_indptr": self.W_.indptr,
+            "W_out": self.W_out_,
+            "log_scale_range": self.log_scale_range_,
+            "shape": np.array([self.history_steps_, self.horizon_steps_]),
+        }
 
-    def load_arrays(self, a: dict[str, NDArray]) -> "EchoStateNetwork":
+    def load_arrays(self, a: dict[str, NDArray]) -> EchoStateNetwork:
         n = self.n_reservoir
         self.W_in_ = np.asarray(a["W_in"], dtype=float)
         self.b_ = np.asarray(a["b"], dtype=float)

@@ -12,7 +12,8 @@ The JSON shape (``gcs predict eval --json``)::
 from __future__ import annotations
 
 import sys
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,21 +27,38 @@ HORIZONS_MIN = (1.0, 2.5, 5.0)
 
 def default_baselines(horizon_steps: int = 100) -> dict[str, Any]:
     """The baselines every evaluation includes (Kalman noise ratio tuned on the training windows)."""
-    return {"last": LastPosition(horizon_steps), "cv": ConstantVelocity(horizon_steps, window_steps=10),
-            "cv30": ConstantVelocity(horizon_steps, window_steps=30), "kalman": KalmanCV(horizon_steps, q_over_r=None)}
+    return {
+        "last": LastPosition(horizon_steps),
+        "cv": ConstantVelocity(horizon_steps, window_steps=10),
+        "cv30": ConstantVelocity(horizon_steps, window_steps=30),
+        "kalman": KalmanCV(horizon_steps, q_over_r=None),
+    }
 
 
 def _hkey(minutes: float) -> str:
     return f"{minutes:g}min"
 
 
-def _block(pred: NDArray, w: Windows, wts: NDArray, pred_deg: NDArray, true_deg: NDArray, horizons: dict[str, int]) -> dict:
+def _block(
+    pred: NDArray, w: Windows, wts: NDArray, pred_deg: NDArray, true_deg: NDArray, horizons: dict[str, int]
+) -> dict:
     true = w.Y_m
-    out: dict[str, Any] = {"windows": int(len(w)), "ade_m": ade_m(pred, true), "fde_m": fde_m(pred, true),
-                           "rmse_m": weighted_rmse(pred, true, wts), "rmse_deg": weighted_rmse(pred_deg, true_deg, wts)}
-    out["by_horizon"] = {k: {"ade_m": ade_m(pred, true, h), "fde_m": fde_m(pred, true, h),
-                             "rmse_m": weighted_rmse(pred[:, :h], true[:, :h], wts[:, :h]),
-                             "rmse_deg": weighted_rmse(pred_deg[:, :h], true_deg[:, :h], wts[:, :h])} for k, h in horizons.items()}
+    out: dict[str, Any] = {
+        "windows": int(len(w)),
+        "ade_m": ade_m(pred, true),
+        "fde_m": fde_m(pred, true),
+        "rmse_m": weighted_rmse(pred, true, wts),
+        "rmse_deg": weighted_rmse(pred_deg, true_deg, wts),
+    }
+    out["by_horizon"] = {
+        k: {
+            "ade_m": ade_m(pred, true, h),
+            "fde_m": fde_m(pred, true, h),
+            "rmse_m": weighted_rmse(pred[:, :h], true[:, :h], wts[:, :h]),
+            "rmse_deg": weighted_rmse(pred_deg[:, :h], true_deg[:, :h], wts[:, :h]),
+        }
+        for k, h in horizons.items()
+    }
     return out
 
 
@@ -51,8 +69,11 @@ def evaluate_predictions(preds: dict[str, NDArray], w: Windows, per_user: bool =
     wts = turn_weights(w.X_m, w.Y_m)
     true_deg = w.to_latlon(w.Y_m)
     classes = speed_class(w.X_m, w.step_s)
-    result: dict[str, Any] = {"windows": int(len(w)), "slow_fraction": float(np.mean(classes == "slow")) if len(w) else 0.0,
-                              "models": {}}
+    result: dict[str, Any] = {
+        "windows": int(len(w)),
+        "slow_fraction": float(np.mean(classes == "slow")) if len(w) else 0.0,
+        "models": {},
+    }
     for name, pred in preds.items():
         pred_deg = w.to_latlon(pred)
         m = _block(pred, w, wts, pred_deg, true_deg, horizons)
@@ -84,8 +105,9 @@ def user_folds(users: list[str], n_folds: int | None = None) -> list[list[str]]:
     return [users[i::k] for i in range(k)]
 
 
-def leave_users_out(make_models: Callable[[], dict[str, Any]], w: Windows, folds: list[list[str]],
-                    progress: bool = False) -> dict:
+def leave_users_out(
+    make_models: Callable[[], dict[str, Any]], w: Windows, folds: list[list[str]], progress: bool = False
+) -> dict:
     """Fit fresh models on all users but a fold, predict that fold; score the pooled held-out predictions.
 
     Every window is predicted by a model that never saw its user. The result has

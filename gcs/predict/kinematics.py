@@ -40,13 +40,13 @@ class KinState:
     normalise: bool = True  # False: world frame and a fixed scale (the ablation without normalisation)
 
     @classmethod
-    def zeros(cls, n: int, normalise: bool = True) -> "KinState":
+    def zeros(cls, n: int, normalise: bool = True) -> KinState:
         return cls(np.zeros((n, 2)), np.zeros(n), np.zeros(n, dtype=np.int64), normalise)
 
-    def take(self, idx: NDArray[np.int64]) -> "KinState":
+    def take(self, idx: NDArray[np.int64]) -> KinState:
         return KinState(self.v[idx].copy(), self.s[idx].copy(), self.n[idx].copy(), self.normalise)
 
-    def put(self, idx: NDArray[np.int64], other: "KinState") -> None:
+    def put(self, idx: NDArray[np.int64], other: KinState) -> None:
         self.v[idx], self.s[idx], self.n[idx] = other.v, other.s, other.n
 
 
@@ -90,8 +90,9 @@ def encode(kin: KinState, d: NDArray[np.float64], step_s: float, beta: float) ->
     return u
 
 
-def encode_sequence(D: NDArray[np.float64], step_s: float, beta: float,
-                    normalise: bool = True) -> tuple[NDArray, NDArray, NDArray, KinState]:
+def encode_sequence(
+    D: NDArray[np.float64], step_s: float, beta: float, normalise: bool = True
+) -> tuple[NDArray, NDArray, NDArray, KinState]:
     """:func:`encode` over whole sequences at once (the EMAs as IIR filters along time).
 
     ``D`` (n, T, 2) displacements from a fresh state. Returns ``U`` (n, T, 4) inputs,

@@ -36,8 +36,14 @@ def fde_m(pred: NDArray, true: NDArray, steps: int | None = None) -> float:
     return float(e[:, (steps or e.shape[1]) - 1].mean())
 
 
-def turn_weights(X: NDArray, Y: NDArray, turn_deg: float = 60.0, turn_weight: float = 0.5,
-                 turn_chunk_steps: int = 10, turn_min_move_m: float = 15.0) -> NDArray:
+def turn_weights(
+    X: NDArray,
+    Y: NDArray,
+    turn_deg: float = 60.0,
+    turn_weight: float = 0.5,
+    turn_chunk_steps: int = 10,
+    turn_min_move_m: float = 15.0,
+) -> NDArray:
     """Eq. 3 weights (n, steps), summing to 1: positions after an unexpected turn count ``turn_weight``."""
     X = np.asarray(X, dtype=float)
     Y = np.asarray(Y, dtype=float)
@@ -47,12 +53,14 @@ def turn_weights(X: NDArray, Y: NDArray, turn_deg: float = 60.0, turn_weight: fl
     path = np.concatenate([np.zeros((n, 1, 2)), Y], axis=1)  # Y is relative to the last history point
     seg = path[:, c::c] - path[:, :-c:c][:, : path[:, c::c].shape[1]]
     moved = np.linalg.norm(seg, axis=-1) >= turn_min_move_m
-    cosang = (seg * h0[:, None, :]).sum(-1) / np.maximum(np.linalg.norm(seg, axis=-1) * np.linalg.norm(h0, axis=-1)[:, None], 1e-12)
+    cosang = (seg * h0[:, None, :]).sum(-1) / np.maximum(
+        np.linalg.norm(seg, axis=-1) * np.linalg.norm(h0, axis=-1)[:, None], 1e-12
+    )
     turned = moved & (cosang < np.cos(np.radians(turn_deg))) & (np.linalg.norm(h0, axis=-1)[:, None] >= turn_min_move_m)
     after = np.maximum.accumulate(turned, axis=1)  # once turned, the rest of the future is "unexpected"
     flag = np.zeros((n, F), dtype=bool)
     for j in range(after.shape[1]):
-        flag[:, j * c:(j + 1) * c] = after[:, j : j + 1]
+        flag[:, j * c : (j + 1) * c] = after[:, j : j + 1]
     w = np.where(flag, turn_weight, 1.0)
     return w / w.sum()
 

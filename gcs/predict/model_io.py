@@ -30,23 +30,35 @@ KINDS = {"esn": EchoStateNetwork, **BASELINES}
 def save_model(model: Any, path: str | Path, meta: dict | None = None) -> None:
     """Write a fitted predictor to ``path`` (.npz)."""
     arrays = {f"a_{k}": np.asarray(v) for k, v in model.state_arrays().items()}
-    np.savez_compressed(Path(path), kind=np.array(model.kind), format=np.array(FORMAT),
-                        params=np.array(json.dumps(model.get_params())), meta=np.array(json.dumps(meta or {})), **arrays)
+    np.savez_compressed(
+        Path(path),
+        kind=np.array(model.kind),
+        format=np.array(FORMAT),
+        params=np.array(json.dumps(model.get_params())),
+        meta=np.array(json.dumps(meta or {})),
+        **arrays,
+    )
 
 
 def _check_esn_shapes(m: EchoStateNetwork, a: dict[str, np.ndarray], where: str) -> None:
     n = m.n_reservoir
     if a["W_in"].shape != (n, N_INPUTS) or a["b"].shape != (n,) or a["W_indptr"].shape != (n + 1,):
-        raise InputError(f"{where}: reservoir arrays do not match n_reservoir={n} (W_in {a['W_in'].shape}, b {a['b'].shape})")
-    if a["W_data"].shape != a["W_indices"].shape or (a["W_indices"].size and (a["W_indices"].max() >= n or a["W_indices"].min() < 0)):
+        raise InputError(
+            f"{where}: reservoir arrays do not match n_reservoir={n} (W_in {a['W_in'].shape}, b {a['b'].shape})"
+        )
+    if a["W_data"].shape != a["W_indices"].shape or (
+        a["W_indices"].size and (a["W_indices"].max() >= n or a["W_indices"].min() < 0)
+    ):
         raise InputError(f"{where}: sparse reservoir matrix is inconsistent")
     if a["shape"].shape != (2,):
         raise InputError(f"{where}: 'shape' must hold (history_steps, horizon_steps)")
     n_out = 2 * int(a["shape"][1]) if m.mode == "direct" else 2
     want = (len(m.speed_bins_mps) + 1, n + N_INPUTS + 1, n_out)
     if a["W_out"].shape != want:
-        raise InputError(f"{where}: W_out has shape {a['W_out'].shape}, expected {want} for N_x={n}, mode={m.mode}, "
-                         f"{want[0]} speed bin(s)")
+        raise InputError(
+            f"{where}: W_out has shape {a['W_out'].shape}, expected {want} for N_x={n}, mode={m.mode}, "
+            f"{want[0]} speed bin(s)"
+        )
 
 
 def load_model(path: str | Path, expect_kind: str | None = None) -> tuple[Any, dict]:
@@ -102,4 +114,6 @@ def load_predictor(spec: str) -> Any:
         return load_model(arg or DEFAULT_ESN, expect_kind="esn")[0]
     if spec.endswith(".npz"):
         return load_model(spec)[0]
-    raise InputError(f"unknown predictor spec {spec!r} (use cv, cv:WINDOW, last, kalman, esn, esn:PATH.npz or PATH.npz)")
+    raise InputError(
+        f"unknown predictor spec {spec!r} (use cv, cv:WINDOW, last, kalman, esn, esn:PATH.npz or PATH.npz)"
+    )

@@ -16,8 +16,13 @@ from numpy.typing import NDArray
 from gcs.data.windows import Windows
 from gcs.errors import InputError
 
-_STYLE = {"esn": dict(color="tab:blue", ls="--"), "cv": dict(color="tab:gray", ls=":"), "cv30": dict(color="tab:olive", ls=":"),
-          "kalman": dict(color="tab:green", ls="-."), "last": dict(color="tab:brown", ls=":")}
+_STYLE = {
+    "esn": dict(color="tab:blue", ls="--"),
+    "cv": dict(color="tab:gray", ls=":"),
+    "cv30": dict(color="tab:olive", ls=":"),
+    "kalman": dict(color="tab:green", ls="-."),
+    "last": dict(color="tab:brown", ls=":"),
+}
 
 
 def _plt():
@@ -34,13 +39,13 @@ def _plt():
 def plot_lonlat(w: Windows, preds: dict[str, NDArray], index: int, path: str | Path) -> None:
     """Two panels (longitude, latitude) vs prediction step for window ``index``."""
     plt = _plt()
-    true = w.to_latlon(w.Y_m[index:index + 1])[0]
+    true = w.to_latlon(w.Y_m[index : index + 1])[0]
     steps = np.arange(1, true.shape[0] + 1)
     fig, axes = plt.subplots(2, 1, figsize=(6.4, 6.0), sharex=True)
     for ax, col, label in ((axes[0], 1, "longitude (deg)"), (axes[1], 0, "latitude (deg)")):
         ax.plot(steps, true[:, col], color="tab:red", lw=2, label="actual")
         for name, p in preds.items():
-            ax.plot(steps, w.to_latlon(p[index:index + 1])[0][:, col], label=name, **_STYLE.get(name, {}))
+            ax.plot(steps, w.to_latlon(p[index : index + 1])[0][:, col], label=name, **_STYLE.get(name, {}))
         ax.set_ylabel(label)
         ax.ticklabel_format(useOffset=False)
         ax.grid(alpha=0.3)

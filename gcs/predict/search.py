@@ -23,10 +23,12 @@ RIDGES = tuple(10.0 ** np.arange(-4.0, 3.0, 1.0))
 
 def draw(rng: np.random.Generator) -> dict[str, float]:
     """One random point of the search space."""
-    return {"spectral_radius": float(rng.uniform(0.5, 1.2)),
-            "leak_rate": float(10 ** rng.uniform(np.log10(0.05), 0.0)),
-            "input_scaling": float(10 ** rng.uniform(np.log10(0.05), np.log10(2.0))),
-            "ema_beta": float(10 ** rng.uniform(np.log10(0.02), np.log10(0.3)))}
+    return {
+        "spectral_radius": float(rng.uniform(0.5, 1.2)),
+        "leak_rate": float(10 ** rng.uniform(np.log10(0.05), 0.0)),
+        "input_scaling": float(10 ** rng.uniform(np.log10(0.05), np.log10(2.0))),
+        "ema_beta": float(10 ** rng.uniform(np.log10(0.02), np.log10(0.3))),
+    }
 
 
 def score_config(params: dict[str, Any], w: Windows, folds: list[list[str]], ridges=RIDGES) -> np.ndarray:
@@ -50,10 +52,15 @@ def score_config(params: dict[str, Any], w: Windows, folds: list[list[str]], rid
     return err_sum / max(count, 1)
 
 
-
-
-def random_search(w: Windows, n_trials: int = 20, n_reservoir: int = 200, n_folds: int = 3, seed: int = 0,
-                  base: dict[str, Any] | None = None, progress: bool = False) -> dict[str, Any]:
+def random_search(
+    w: Windows,
+    n_trials: int = 20,
+    n_reservoir: int = 200,
+    n_folds: int = 3,
+    seed: int = 0,
+    base: dict[str, Any] | None = None,
+    progress: bool = False,
+) -> dict[str, Any]:
     """Trials sorted best first: ``{"best": params, "trials": [{**params, "ridge", "ade_m"}], "folds": [...]}``."""
     from tqdm import tqdm
 
@@ -67,8 +74,13 @@ def random_search(w: Windows, n_trials: int = 20, n_reservoir: int = 200, n_fold
         ade = score_config(params, w, folds)
         i = int(np.argmin(ade))
         full = EchoStateNetwork(**params).get_params()
-        trials.append({**{k: full[k] for k in ("spectral_radius", "leak_rate", "input_scaling", "ema_beta")},
-                       "ridge": float(RIDGES[i]), "ade_m": float(ade[i])})
+        trials.append(
+            {
+                **{k: full[k] for k in ("spectral_radius", "leak_rate", "input_scaling", "ema_beta")},
+                "ridge": float(RIDGES[i]),
+                "ade_m": float(ade[i]),
+            }
+        )
     trials.sort(key=lambda t: t["ade_m"])
     best = {k: v for k, v in trials[0].items() if k != "ade_m"}
     return {"best": best, "trials": trials, "folds": folds, "n_reservoir": n_reservoir, "windows": int(len(w))}

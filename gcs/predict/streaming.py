@@ -12,7 +12,7 @@ Fixes must arrive on the model's clock (``step_s``, 3 s by default): one
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -63,8 +63,12 @@ class StreamingPredictor:
                 self._x = np.vstack([self._x, np.zeros((k, self.model.n_reservoir))])
                 self._u = np.vstack([self._u, np.zeros((k, N_INPUTS))])
                 z = KinState.zeros(k)
-                self._kin = KinState(np.vstack([self._kin.v, z.v]), np.concatenate([self._kin.s, z.s]),
-                                     np.concatenate([self._kin.n, z.n]), self._kin.normalise)
+                self._kin = KinState(
+                    np.vstack([self._kin.v, z.v]),
+                    np.concatenate([self._kin.s, z.s]),
+                    np.concatenate([self._kin.n, z.n]),
+                    self._kin.normalise,
+                )
             else:
                 self._buf = np.concatenate([self._buf, np.zeros((k, self.history_steps, 2))])
         return np.fromiter((self._index[u] for u in ue_ids), dtype=np.int64, count=len(ue_ids))

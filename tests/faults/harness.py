@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import asyncio
 import threading
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import yaml
 
@@ -37,7 +38,9 @@ def write_fleet(tmp_path: Path, d: dict[str, Any], name: str = "fleet.yaml") -> 
 class SimThread:
     """The built-in SITL for a fleet, in a daemon thread with its own event loop (``with SimThread(fleet) as sim``)."""
 
-    def __init__(self, fleet: Fleet, sim_params: list[dict] | None = None, time_scale: float = 1.0, only: list[str] | None = None) -> None:
+    def __init__(
+        self, fleet: Fleet, sim_params: list[dict] | None = None, time_scale: float = 1.0, only: list[str] | None = None
+    ) -> None:
         from sitl.runner import specs_from_fleet
 
         specs = specs_from_fleet(fleet)
@@ -71,7 +74,7 @@ class SimThread:
             self.error = err
             self._ready.set()
 
-    def __enter__(self) -> "SimThread":
+    def __enter__(self) -> SimThread:
         self._thread.start()
         if not self._ready.wait(10.0) or self.error is not None:
             raise RuntimeError(f"SITL did not start: {self.error!r}")

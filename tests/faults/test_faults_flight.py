@@ -21,9 +21,9 @@ simulator *received* lies outside the fence, and the flight log is complete.
 from __future__ import annotations
 
 import asyncio
-import math
 
 import pytest
+from harness import loopback_fleet_dict
 
 from gcs.config import parse_fleet
 from gcs.feed.base import FixFeed
@@ -32,13 +32,16 @@ from gcs.fly.demo import demo_feed, fly_against_sitl
 from gcs.fly.log import FlightLog, read_log
 from gcs.geo import destination
 
-from harness import loopback_fleet_dict
-
 pytestmark = pytest.mark.sitl
 SCALE = 5.0
 PERIODS = 4
-GARBAGE = [{"ue_id": "g", "t": "soon", "lat": 39.98, "lon": 116.31}, {"ue_id": "g", "t": 1.0, "lat": 999.0, "lon": 116.31},
-           "not a mapping", {"ue_id": "g", "t": float("nan"), "lat": 39.98, "lon": 116.31}, {"lat": 39.98}]
+GARBAGE = [
+    {"ue_id": "g", "t": "soon", "lat": 39.98, "lon": 116.31},
+    {"ue_id": "g", "t": 1.0, "lat": 999.0, "lon": 116.31},
+    "not a mapping",
+    {"ue_id": "g", "t": float("nan"), "lat": 39.98, "lon": 116.31},
+    {"lat": 39.98},
+]
 
 
 class GarbageAndStall(FixFeed):
@@ -97,12 +100,19 @@ def flight(tmp_path_factory):
         v.target = (float(x), float(y), v.kin.z_m)
         seen["breach_at"] = asyncio.get_running_loop().time()
 
-    res = asyncio.run(fly_against_sitl(fleet, feed, log, periods=PERIODS, time_scale=SCALE, sim_params=params, during=faults))
+    res = asyncio.run(
+        fly_against_sitl(fleet, feed, log, periods=PERIODS, time_scale=SCALE, sim_params=params, during=faults)
+    )
     return fleet, path, res, feed, seen
 
 
 def _received_targets(sim):
-    return [(v.system_id, rx.params[4] / 1e7, rx.params[5] / 1e7, rx.params[6]) for v in sim.vehicles for rx in v.commands if rx.command == 192]
+    return [
+        (v.system_id, rx.params[4] / 1e7, rx.params[5] / 1e7, rx.params[6])
+        for v in sim.vehicles
+        for rx in v.commands
+        if rx.command == 192
+    ]
 
 
 def test_log_complete_and_readable(flight):
@@ -170,7 +180,11 @@ def test_gps_loss_vehicle_leaves_and_others_continue(flight):
     late = c.of("plan")[3:]
     assert late and all("uav1" in p["available"] for p in late)
     # once GPS was gone, nothing the vehicle accepted could have been flown; it must not hold a cluster for long
-    accepted_late = [x for x in c.of("command") if x["uav"] == "uav4" and x["cmd"] == "reposition" and x["period"] >= late[0]["period"] and x["ok"]]
+    accepted_late = [
+        x
+        for x in c.of("command")
+        if x["uav"] == "uav4" and x["cmd"] == "reposition" and x["period"] >= late[0]["period"] and x["ok"]
+    ]
     assert accepted_late == []
 
 
@@ -205,7 +219,9 @@ def test_feed_garbage_counted_and_stall_survived(flight):
     assert sum(final["dropped"].values()) >= feed.garbage_sent
     assert final["accepted"] + sum(final["dropped"].values()) == final["received"]
     periods = [p["period"] for p in c.of("plan")]
-    assert len(periods) == PERIODS + 1 and periods[1:] == list(range(periods[1], periods[1] + PERIODS))  # none lost to the stall
+    assert len(periods) == PERIODS + 1 and periods[1:] == list(
+        range(periods[1], periods[1] + PERIODS)
+    )  # none lost to the stall
 
 
 def test_gps_lost_vehicle_leaves_the_plan(flight):
@@ -221,4 +237,6 @@ def test_gps_lost_vehicle_leaves_the_plan(flight):
     assert later and all("uav4" not in p["available"] for p in later)
     # and no reposition from those later plans was sent to it
     later_periods = {p["period"] for p in later}
-    assert not [x for x in c.of("command") if x["uav"] == "uav4" and x["cmd"] == "reposition" and x["period"] in later_periods]
+    assert not [
+        x for x in c.of("command") if x["uav"] == "uav4" and x["cmd"] == "reposition" and x["period"] in later_periods
+    ]

@@ -18,11 +18,10 @@ import sys
 import time
 
 import pytest
+from harness import SimThread, loopback_fleet_dict, write_fleet
 
 from gcs.cli import main
 from gcs.fly.log import read_log
-
-from harness import SimThread, loopback_fleet_dict, write_fleet
 
 pytestmark = pytest.mark.sitl
 SCALE = 5.0
@@ -41,8 +40,13 @@ def test_sigkill_mid_period_then_ops_recovery(tmp_path, capsys):
     log_path = tmp_path / "flight.jsonl"
     fence = fleet.geofence.fence()
     with SimThread(fleet, time_scale=SCALE) as sim:
-        proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "fly", "--fleet", str(path), "--log", str(log_path), "--json"],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "gcs.cli", "fly", "--fleet", str(path), "--log", str(log_path), "--json"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            stdin=subprocess.DEVNULL,
+        )
         try:
             deadline = time.monotonic() + 45
             while time.monotonic() < deadline:
@@ -61,7 +65,11 @@ def test_sigkill_mid_period_then_ops_recovery(tmp_path, capsys):
         assert proc.returncode == -signal.SIGKILL
         time.sleep(1.0)
         state = sim.do(lambda s: [(v.system_id, v.armed, v.landed, v.nav.name, *v.lat_lon) for v in s.vehicles])
-        received = sim.do(lambda s: [(rx.params[4] / 1e7, rx.params[5] / 1e7) for v in s.vehicles for rx in v.commands if rx.command == 192])
+        received = sim.do(
+            lambda s: [
+                (rx.params[4] / 1e7, rx.params[5] / 1e7) for v in s.vehicles for rx in v.commands if rx.command == 192
+            ]
+        )
 
         # the log: every complete line readable, the last one possibly torn; no "end" (nobody wrote it)
         c = read_log(log_path)

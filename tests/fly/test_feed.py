@@ -45,7 +45,13 @@ def test_drop_counter_time_order():
 def test_collector_samples_on_grid_by_hand():
     # UE a reports at t=0, 1.5, 4; UE b only at t=2. Grid every 2 s from t=0, keep 4 s (3 samples).
     col = Collector(interval_s=2.0, window_s=4.0)
-    for f in [Fix("a", 0.0, 1.0, 10.0), Fix("a", 1.5, 1.1, 10.1), Fix("b", 2.0, 2.0, 20.0), Fix("a", 4.0, 1.3, 10.3), Fix("a", 6.5, 1.4, 10.4)]:
+    for f in [
+        Fix("a", 0.0, 1.0, 10.0),
+        Fix("a", 1.5, 1.1, 10.1),
+        Fix("b", 2.0, 2.0, 20.0),
+        Fix("a", 4.0, 1.3, 10.3),
+        Fix("a", 6.5, 1.4, 10.4),
+    ]:
         col.add(f)
     w = col.window()
     # samples at t=2 (a=1.1 latest at or before 2, b=2.0), t=4 (a=1.3, b=2.0), t=6 (a=1.3, b=2.0); t=0 fell out
@@ -72,7 +78,11 @@ def test_collector_stale_and_fill():
 
 
 def _rows(n_ue: int, n_t: int, dt: float = 3.0) -> list[dict]:
-    return [{"ue_id": f"u{i}", "t": k * dt, "lat": 39.98 + 1e-4 * k, "lon": 116.31 + 1e-4 * i} for k in range(n_t) for i in range(n_ue)]
+    return [
+        {"ue_id": f"u{i}", "t": k * dt, "lat": 39.98 + 1e-4 * k, "lon": 116.31 + 1e-4 * i}
+        for k in range(n_t)
+        for i in range(n_ue)
+    ]
 
 
 def test_replay_csv_garbage_lines_counted(tmp_path):
@@ -122,10 +132,18 @@ def test_udp_feed_loopback_garbage():
         await feed.start()
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         dst = ("127.0.0.1", feed.port)
-        msgs = [json.dumps({"ue_id": "a", "t": 1, "lat": 39.9, "lon": 116.3}).encode(), b"{not json", b"\xff\xfe",
-                json.dumps({"ue_id": "a", "t": 2, "lat": 99, "lon": 116.3}).encode(),
-                (json.dumps({"ue_id": "b", "t": 1, "lat": 39.9, "lon": 116.3}) + "\n" + json.dumps({"ue_id": "b", "t": 2, "lat": 39.9, "lon": 116.31})).encode(),
-                json.dumps([1, 2]).encode()]
+        msgs = [
+            json.dumps({"ue_id": "a", "t": 1, "lat": 39.9, "lon": 116.3}).encode(),
+            b"{not json",
+            b"\xff\xfe",
+            json.dumps({"ue_id": "a", "t": 2, "lat": 99, "lon": 116.3}).encode(),
+            (
+                json.dumps({"ue_id": "b", "t": 1, "lat": 39.9, "lon": 116.3})
+                + "\n"
+                + json.dumps({"ue_id": "b", "t": 2, "lat": 39.9, "lon": 116.31})
+            ).encode(),
+            json.dumps([1, 2]).encode(),
+        ]
         for m in msgs:
             sock.sendto(m, dst)
         sock.close()
@@ -149,6 +167,7 @@ def test_udp_feed_loopback_garbage():
 
 def test_udp_bind_errors():
     from gcs.errors import InputError
+
     for bad in ("nohostport", "127.0.0.1:x", "127.0.0.1:70000"):
         with pytest.raises(InputError):
             UdpFeed(bad)
@@ -157,7 +176,10 @@ def test_udp_bind_errors():
 def test_replay_counts_fixes_when_delivered_not_when_loaded():
     # 10 good records and 2 bad ones; the controller has taken 4 fixes so far. The log's
     # "received"/"accepted" must say 4 delivered (+2 bad counted at load), not the whole file.
-    records = _rows(2, 5) + [{"ue_id": "x", "t": "soon", "lat": 1.0, "lon": 2.0}, {"ue_id": "y", "t": 1.0, "lat": 99.0, "lon": 2.0}]
+    records = _rows(2, 5) + [
+        {"ue_id": "x", "t": "soon", "lat": 1.0, "lon": 2.0},
+        {"ue_id": "y", "t": 1.0, "lat": 99.0, "lon": 2.0},
+    ]
     feed = ReplayFeed.from_records(records, speedup=math.inf)
 
     async def take(n: int) -> None:

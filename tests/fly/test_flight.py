@@ -71,7 +71,13 @@ def test_dry_run_equals_live_plan(live_flight):
     dry_log = FlightLog(None)
 
     async def dry():
-        ctl = Controller(fleet, demo_feed(fleet, 2, math.inf), DryFleet(fleet, dry_log), dry_log, RunOptions(periods=4, handle_signals=False))
+        ctl = Controller(
+            fleet,
+            demo_feed(fleet, 2, math.inf),
+            DryFleet(fleet, dry_log),
+            dry_log,
+            RunOptions(periods=4, handle_signals=False),
+        )
         return await ctl.run()
 
     asyncio.run(dry())

@@ -30,6 +30,7 @@ def test_wedged_vehicle_does_not_stall_fleet():
     async def main():
         # the loop's default executor is tiny, as on a 2-core machine: per-vehicle pools must not need it
         from concurrent.futures import ThreadPoolExecutor
+
         asyncio.get_running_loop().set_default_executor(ThreadPoolExecutor(1))
         async with SimFleet.start(vehicles=specs_from_fleet(fleet)):
             links = [UavLink(v, fleet, threads=2) for v in fleet.vehicles]

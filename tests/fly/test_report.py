@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from gcs.config import parse_fleet
@@ -9,8 +10,6 @@ from gcs.fly.demo import CENTER, demo_fleet_dict
 from gcs.fly.log import LogContents
 from gcs.fly.report import build_report, coverage_of
 from gcs.geo import destination
-
-import numpy as np
 
 
 def _fleet(capacity_one: bool = False):
@@ -44,12 +43,66 @@ def test_report_by_hand():
     recs = [
         {"type": "start", "mode": "dry-run", "fleet": d},
         # UE a stays at the centre; UE b is 50 m east at t=0, then 400 m east
-        {"type": "ues", "period": 0, "t_s": [0.0], "ue_ids": ["a", "b"], "lat": [[CENTER[0]], [_east(50)[0]]], "lon": [[CENTER[1]], [_east(50)[1]]]},
-        {"type": "plan", "period": 0, "feed_t": 0.0, "available": ["uav1"], "uav_positions": {"uav1": home}, "targets": [{"lat": CENTER[0], "lon": CENTER[1]}], "pairs": [], "coverage_ratio": 1.0},
-        {"type": "command", "period": 0, "uav": "uav1", "cmd": "reposition", "ok": True, "result": "ASSUMED", "lat": CENTER[0], "lon": CENTER[1], "distance_m": 12.0, "energy_j": 34.0},
-        {"type": "ues", "period": 1, "t_s": [10.0, 20.0], "ue_ids": ["a", "b"], "lat": [[CENTER[0]] * 2, [far[0]] * 2], "lon": [[CENTER[1]] * 2, [far[1]] * 2]},
-        {"type": "plan", "period": 1, "feed_t": 10.0, "available": ["uav1"], "uav_positions": {"uav1": list(CENTER)}, "targets": [{"lat": far[0], "lon": far[1]}], "pairs": [], "coverage_ratio": 0.5},
-        {"type": "command", "period": 1, "uav": "uav1", "cmd": "reposition", "ok": False, "result": "DENIED", "lat": far[0], "lon": far[1], "distance_m": 400.0, "energy_j": 5000.0},
+        {
+            "type": "ues",
+            "period": 0,
+            "t_s": [0.0],
+            "ue_ids": ["a", "b"],
+            "lat": [[CENTER[0]], [_east(50)[0]]],
+            "lon": [[CENTER[1]], [_east(50)[1]]],
+        },
+        {
+            "type": "plan",
+            "period": 0,
+            "feed_t": 0.0,
+            "available": ["uav1"],
+            "uav_positions": {"uav1": home},
+            "targets": [{"lat": CENTER[0], "lon": CENTER[1]}],
+            "pairs": [],
+            "coverage_ratio": 1.0,
+        },
+        {
+            "type": "command",
+            "period": 0,
+            "uav": "uav1",
+            "cmd": "reposition",
+            "ok": True,
+            "result": "ASSUMED",
+            "lat": CENTER[0],
+            "lon": CENTER[1],
+            "distance_m": 12.0,
+            "energy_j": 34.0,
+        },
+        {
+            "type": "ues",
+            "period": 1,
+            "t_s": [10.0, 20.0],
+            "ue_ids": ["a", "b"],
+            "lat": [[CENTER[0]] * 2, [far[0]] * 2],
+            "lon": [[CENTER[1]] * 2, [far[1]] * 2],
+        },
+        {
+            "type": "plan",
+            "period": 1,
+            "feed_t": 10.0,
+            "available": ["uav1"],
+            "uav_positions": {"uav1": list(CENTER)},
+            "targets": [{"lat": far[0], "lon": far[1]}],
+            "pairs": [],
+            "coverage_ratio": 0.5,
+        },
+        {
+            "type": "command",
+            "period": 1,
+            "uav": "uav1",
+            "cmd": "reposition",
+            "ok": False,
+            "result": "DENIED",
+            "lat": far[0],
+            "lon": far[1],
+            "distance_m": 400.0,
+            "energy_j": 5000.0,
+        },
         {"type": "end", "reason": "done"},
     ]
     r = build_report(LogContents(recs))

@@ -54,7 +54,9 @@ def test_faults_fence_battery_link(tmp_path):
     fence = fleet.geofence.fence()
     base = demo_feed(fleet, 4, SCALE)
     # 12 UEs standing 650 m east of the centre: outside the fence, so a cluster (and its disk) lies outside
-    olat, olon = destination([CENTER[0]] * 12, [CENTER[1]] * 12, [85.0 + i for i in range(12)], [650.0 + 5 * i for i in range(12)])
+    olat, olon = destination(
+        [CENTER[0]] * 12, [CENTER[1]] * 12, [85.0 + i for i in range(12)], [650.0 + 5 * i for i in range(12)]
+    )
     ts = sorted({f.t for f in base.fixes})
     outside = [Fix(f"out-{i}", t, float(olat[i]), float(olon[i])) for t in ts for i in range(12)]
     feed = ReplayFeed(base.fixes + outside, SCALE)
@@ -92,7 +94,9 @@ def test_faults_fence_battery_link(tmp_path):
     after = [p for p in c.of("plan") if p["wall_t"] > t_low]
     assert after and all("uav1" not in p["available"] for p in after)
     assert len(after[0]["targets"]) == len(after[0]["available"]) <= 2
-    assert res.sim.vehicle(1).nav.name in ("RTL", "LAND") or not res.sim.vehicle(1).armed  # the simulator is flying it home
+    assert (
+        res.sim.vehicle(1).nav.name in ("RTL", "LAND") or not res.sim.vehicle(1).armed
+    )  # the simulator is flying it home
 
     # link: uav2 left the plan while silent and rejoined once heartbeats were back
     assert ("uav2", "link_lost") in kinds and ("uav2", "link_back") in kinds

@@ -66,8 +66,24 @@ def test_sigint_mid_period(tmp_path):
     fleet = demo_fleet(ports)
     log_path = tmp_path / "flight.jsonl"
     with SitlThread(fleet, SCALE) as sitl:
-        proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "fly", "--fleet", str(cfg), "--log", str(log_path), "--json", "--duration", "300"],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "gcs.cli",
+                "fly",
+                "--fleet",
+                str(cfg),
+                "--log",
+                str(log_path),
+                "--json",
+                "--duration",
+                "300",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         try:
             deadline = time.monotonic() + 40
             periods = []
@@ -97,4 +113,6 @@ def test_sigint_mid_period(tmp_path):
     ex = c.first("exit")
     assert ex["action"] == "rtl" and set(ex["results"]) == {"uav1", "uav2", "uav3"}
     assert all(r["ok"] and r["result"] == "SUCCESS" for r in ex["results"].values())
-    assert [json.loads(line)["period"] for line in out.splitlines()][:2] == sorted({r["period"] for r in c.of("plan")})[:2]
+    assert [json.loads(line)["period"] for line in out.splitlines()][:2] == sorted({r["period"] for r in c.of("plan")})[
+        :2
+    ]

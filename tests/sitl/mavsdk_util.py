@@ -17,9 +17,10 @@ import asyncio
 import json
 import math
 import socket
+from collections.abc import Awaitable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any, Awaitable
+from typing import Any
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
@@ -106,29 +107,54 @@ class Link:
             async for ok in self.telemetry.subscribe_health_all_ok():
                 if ok:
                     return
+
         await asyncio.wait_for(wait(), timeout_s)
 
     async def command_int(self, command: int, frame: int, params: tuple, x: int, y: int, z: float) -> dict:
         """COMMAND_INT through MavlinkDirect; returns the final COMMAND_ACK's fields."""
         p = [None if (isinstance(v, float) and math.isnan(v)) else v for v in params]
-        fields = dict(target_system=self.system_id, target_component=1, frame=frame, command=command, current=0,
-                      autocontinue=0, param1=p[0], param2=p[1], param3=p[2], param4=p[3], x=x, y=y, z=z)
+        fields = dict(
+            target_system=self.system_id,
+            target_component=1,
+            frame=frame,
+            command=command,
+            current=0,
+            autocontinue=0,
+            param1=p[0],
+            param2=p[1],
+            param3=p[2],
+            param4=p[3],
+            x=x,
+            y=y,
+            z=z,
+        )
         msg = MavlinkMessage("COMMAND_INT", GCS_SYSID, GCS_COMPID, self.system_id, 1, json.dumps(fields))
         ack = await self.direct.send_command(msg)
         return json.loads(ack.fields_json)
 
     async def command_long(self, command: int, params: tuple) -> dict:
         p = [None if (isinstance(v, float) and math.isnan(v)) else v for v in params] + [0.0] * (7 - len(params))
-        fields = dict(target_system=self.system_id, target_component=1, command=command, confirmation=0,
-                      **{f"param{i + 1}": p[i] for i in range(7)})
+        fields = dict(
+            target_system=self.system_id,
+            target_component=1,
+            command=command,
+            confirmation=0,
+            **{f"param{i + 1}": p[i] for i in range(7)},
+        )
         msg = MavlinkMessage("COMMAND_LONG", GCS_SYSID, GCS_COMPID, self.system_id, 1, json.dumps(fields))
         ack = await self.direct.send_command(msg)
         return json.loads(ack.fields_json)
 
     async def reposition(self, lat_deg: float, lon_deg: float, alt_amsl_m: float, speed_m_s: float = -1.0) -> int:
         """DO_REPOSITION the way current PX4 accepts it (COMMAND_INT, MAV_FRAME_GLOBAL_INT); MAV_RESULT."""
-        ack = await self.command_int(192, 5, (speed_m_s, 1.0, 0.0, float("nan")),
-                                     int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)), alt_amsl_m)
+        ack = await self.command_int(
+            192,
+            5,
+            (speed_m_s, 1.0, 0.0, float("nan")),
+            int(round(lat_deg * 1e7)),
+            int(round(lon_deg * 1e7)),
+            alt_amsl_m,
+        )
         return int(ack["result"])
 
 

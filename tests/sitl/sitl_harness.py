@@ -7,7 +7,7 @@ directory's conftest when the whole suite runs in one pytest process.
 from __future__ import annotations
 
 import contextlib
-from typing import AsyncIterator, Sequence
+from collections.abc import AsyncIterator, Sequence
 
 from mavsdk_util import Link, connect, free_udp_ports
 
@@ -17,7 +17,9 @@ HOME = (39.98450, 116.31550, 50.0)  # sim-3.yaml's first home (Tsinghua, Beijing
 
 
 @contextlib.asynccontextmanager
-async def flying_fleet(homes: Sequence[tuple[float, float, float]] = (HOME,), **kwargs) -> AsyncIterator[tuple[SimFleet, list[Link]]]:
+async def flying_fleet(
+    homes: Sequence[tuple[float, float, float]] = (HOME,), **kwargs
+) -> AsyncIterator[tuple[SimFleet, list[Link]]]:
     """Start a fleet on free ports, connect one Mavsdk per vehicle, tear down in order."""
     ports = free_udp_ports(len(homes))
     links: list[Link] = []

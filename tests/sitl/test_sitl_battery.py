@@ -6,9 +6,9 @@ import asyncio
 import math
 
 import pytest
-from sitl_harness import HOME, flying_fleet
 from mavsdk.plugins.telemetry import FlightMode
 from mavsdk_util import run
+from sitl_harness import HOME, flying_fleet
 
 from gcs.config import Airframe
 from gcs.geo import destination, distance_m
@@ -22,7 +22,11 @@ def zeng_power_w(v: float) -> float:
     delta, rho, s, A, omega, R, U_tip, k, W, v0, d0 = 0.012, 1.225, 0.05, 0.503, 300.0, 0.4, 120.0, 0.1, 20.0, 4.03, 0.6
     P0 = delta / 8 * rho * s * A * omega**3 * R**3
     Pi = (1 + k) * W**1.5 / math.sqrt(2 * rho * A)
-    return P0 * (1 + 3 * v**2 / U_tip**2) + Pi * math.sqrt(math.sqrt(1 + v**4 / (4 * v0**4)) - v**2 / (2 * v0**2)) + 0.5 * d0 * rho * s * A * v**3
+    return (
+        P0 * (1 + 3 * v**2 / U_tip**2)
+        + Pi * math.sqrt(math.sqrt(1 + v**4 / (4 * v0**4)) - v**2 / (2 * v0**2))
+        + 0.5 * d0 * rho * s * A * v**3
+    )
 
 
 def test_battery_unit_hover_and_floor() -> None:
@@ -40,8 +44,9 @@ def test_battery_unit_hover_and_floor() -> None:
 
 def test_drain_with_distance_matches_power_model_and_telemetry() -> None:
     async def body() -> None:
-        async with flying_fleet([HOME], time_scale=8.0, params={"SIM_BAT_DRAIN": 20.0, "MIS_TAKEOFF_ALT": 10.0,
-                                                                "MPC_XY_CRUISE": 10.0}) as (fleet, (link,)):
+        async with flying_fleet(
+            [HOME], time_scale=8.0, params={"SIM_BAT_DRAIN": 20.0, "MIS_TAKEOFF_ALT": 10.0, "MPC_XY_CRUISE": 10.0}
+        ) as (fleet, (link,)):
             v = fleet.vehicles[0]
             await link.wait_healthy()
             await link.action.arm()
@@ -71,13 +76,15 @@ def test_drain_with_distance_matches_power_model_and_telemetry() -> None:
             pct_after = (await link.telemetry.battery()).remaining_percent
             assert pct_after == pytest.approx(v.battery.remaining_pct, abs=0.6)  # integer percent on the wire
             assert pct_before - pct_after >= 100 * used / (150 * 3600) - 1.0
+
     run(body(), 50)
 
 
 def test_critical_battery_returns_home_and_disarms() -> None:
     async def body() -> None:
-        async with flying_fleet([HOME], time_scale=10.0, params={"SIM_BAT_DRAIN": 0.0, "MIS_TAKEOFF_ALT": 8.0,
-                                                                "RTL_RETURN_ALT": 12.0}) as (fleet, (link,)):
+        async with flying_fleet(
+            [HOME], time_scale=10.0, params={"SIM_BAT_DRAIN": 0.0, "MIS_TAKEOFF_ALT": 8.0, "RTL_RETURN_ALT": 12.0}
+        ) as (fleet, (link,)):
             v = fleet.vehicles[0]
             await link.wait_healthy()
             await link.action.arm()
@@ -93,6 +100,7 @@ def test_critical_battery_returns_home_and_disarms() -> None:
             async def watch() -> None:
                 async for st in link.telemetry.subscribe_status_text():
                     texts.append(st.text)
+
             task = asyncio.ensure_future(watch())
             await link.param.set_param_float("SIM_BAT_STEP", 93.5)  # 6.5 % left: below BAT_CRIT_THR (7 %)
             assert await link.param.get_param_float("SIM_BAT_STEP") == 0.0  # one-shot
@@ -104,4 +112,5 @@ def test_critical_battery_returns_home_and_disarms() -> None:
             task.cancel()
             assert float(distance_m(v.lat_lon[0], v.lat_lon[1], HOME[0], HOME[1])) < 1.0
             assert (await link.telemetry.battery()).remaining_percent == pytest.approx(6.5, abs=1.0)
+
     run(body(), 55)

@@ -16,7 +16,9 @@ pytestmark = [pytest.mark.sitl, pytest.mark.timeout(60)]
 
 
 def _gcs(*args: str, **kw) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "gcs.cli", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
+    return subprocess.Popen(
+        [sys.executable, "-m", "gcs.cli", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw
+    )
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
@@ -47,12 +49,15 @@ def test_gcs_sim_heartbeats_and_exits_cleanly(sig) -> None:
             proc.kill()
 
 
-@pytest.mark.parametrize("args, text", [
-    (["--home", "1,2"], "--home"),
-    (["--fleet", "no/such/fleet.yaml"], "no such fleet file"),
-    (["--count", "0"], "--count"),
-    (["--param", "NOPE=1"], "unknown parameter"),
-])
+@pytest.mark.parametrize(
+    "args, text",
+    [
+        (["--home", "1,2"], "--home"),
+        (["--fleet", "no/such/fleet.yaml"], "no such fleet file"),
+        (["--count", "0"], "--count"),
+        (["--param", "NOPE=1"], "unknown parameter"),
+    ],
+)
 def test_gcs_sim_bad_input_is_one_line_exit_2(args, text, capsys) -> None:
     from gcs.cli import main
 

@@ -6,9 +6,9 @@ import asyncio
 import time
 
 import pytest
-from sitl_harness import HOME, flying_fleet
 from mavsdk.plugins.action import ActionError, ActionResult
 from mavsdk_util import run
+from sitl_harness import HOME, flying_fleet
 
 from sitl.faults import Faults
 
@@ -17,10 +17,12 @@ pytestmark = [pytest.mark.sitl, pytest.mark.timeout(60)]
 
 async def _health(link):
     """Health once MAVSDK has seen SYS_STATUS (gyro flag) and HOME_POSITION."""
+
     async def wait():
         async for h in link.telemetry.subscribe_health():
             if h.is_gyrometer_calibration_ok and h.is_home_position_ok:
                 return h
+
     return await asyncio.wait_for(wait(), 10)
 
 
@@ -33,6 +35,7 @@ def test_link_loss_seen_as_disconnect_and_recovered() -> None:
             async def watch() -> None:
                 async for c in link.system.is_connected_state():
                     states.append((time.monotonic(), c))
+
             task = asyncio.ensure_future(watch())
             t0 = time.monotonic()
             await link.param.set_param_float("SIM_LINK_LOSS_S", 6.0)  # echoed first, then silence
@@ -50,6 +53,7 @@ def test_link_loss_seen_as_disconnect_and_recovered() -> None:
             assert back_at - t0 >= 5.5  # and it comes back only when the simulator talks again
             await link.wait_healthy(5)
             await link.action.arm()  # commands work again
+
     run(body(), 40)
 
 
@@ -65,13 +69,15 @@ def test_command_rejection_at_run_time() -> None:
             await link.param.set_param_int("SIM_CMD_REJECT", 0)
             await link.action.arm()
             assert fleet.vehicles[0].armed
+
     run(body(), 30)
 
 
 def test_gps_loss_from_start_and_never_armable() -> None:
     async def body() -> None:
-        async with flying_fleet([HOME, (HOME[0], HOME[1] + 0.0003, HOME[2])],
-                                faults=[Faults(gps_loss=True), Faults(no_arm=True)]) as (fleet, (gps, noarm)):
+        async with flying_fleet(
+            [HOME, (HOME[0], HOME[1] + 0.0003, HOME[2])], faults=[Faults(gps_loss=True), Faults(no_arm=True)]
+        ) as (fleet, (gps, noarm)):
             h = await _health(gps)
             assert not h.is_global_position_ok and not h.is_armable
             assert h.is_gyrometer_calibration_ok and h.is_home_position_ok
@@ -89,6 +95,7 @@ def test_gps_loss_from_start_and_never_armable() -> None:
             await noarm.param.set_param_int("SIM_NO_ARM", 0)
             await gps.wait_healthy(5)
             await noarm.wait_healthy(5)
+
     run(body(), 40)
 
 
@@ -112,6 +119,7 @@ def test_gps_loss_in_flight_lands() -> None:
             while v.armed:
                 await asyncio.sleep(0.1)
             assert v.alt_rel_m == 0.0
+
     run(body(), 40)
 
 
@@ -128,14 +136,17 @@ def test_params_through_mavsdk() -> None:
             allp = await link.param.get_all_params()
             names = {p.name for p in allp.int_params} | {p.name for p in allp.float_params}
             assert {"MIS_TAKEOFF_ALT", "SIM_LINK_LOSS_S", "COM_LOW_BAT_ACT", "BAT1_N_CELLS"} <= names
+
     run(body(), 30)
 
 
 def test_gcs_link_loss_failsafe_nav_dll_act_returns() -> None:
     """PX4's NAV_DLL_ACT: with 2 (return) and COM_DL_LOSS_T 1.5 s, a 4 s outage sends the vehicle home."""
+
     async def body() -> None:
-        async with flying_fleet([HOME], time_scale=5.0, params={"MIS_TAKEOFF_ALT": 5.0, "NAV_DLL_ACT": 2,
-                                                                "COM_DL_LOSS_T": 1.5}) as (fleet, (link,)):
+        async with flying_fleet(
+            [HOME], time_scale=5.0, params={"MIS_TAKEOFF_ALT": 5.0, "NAV_DLL_ACT": 2, "COM_DL_LOSS_T": 1.5}
+        ) as (fleet, (link,)):
             v = fleet.vehicles[0]
             await _airborne(link, v, 4.8)
             assert v.nav.value != "rtl"
@@ -149,4 +160,5 @@ def test_gcs_link_loss_failsafe_nav_dll_act_returns() -> None:
             assert v.failsafe == "Connection to ground station lost"
             while v.armed:  # home is within RTL_MIN_DIST: it lands where it is
                 await asyncio.sleep(0.05)
+
     run(body(), 40)

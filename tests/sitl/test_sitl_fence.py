@@ -5,10 +5,10 @@ from __future__ import annotations
 import asyncio
 
 import pytest
-from sitl_harness import HOME, flying_fleet
 from mavsdk.plugins.geofence import Circle, FenceType, GeofenceData, Point, Polygon
 from mavsdk.plugins.telemetry import FlightMode
 from mavsdk_util import run
+from sitl_harness import HOME, flying_fleet
 
 from gcs.geo import destination, distance_m
 from sitl.geofence import FenceItem, VehicleFence
@@ -20,7 +20,7 @@ def _square(center, half_m: float) -> list[tuple[float, float]]:
     """Square corners ``half_m`` east/west and north/south of a centre (via pyproj)."""
     out = []
     for az in (45.0, 135.0, 225.0, 315.0):
-        lat, lon = destination(center[0], center[1], az, half_m * 2 ** 0.5)
+        lat, lon = destination(center[0], center[1], az, half_m * 2**0.5)
         out.append((float(lat), float(lon)))
     return out
 
@@ -29,6 +29,7 @@ async def _until(pred, timeout_s: float) -> None:
     async def loop() -> None:
         while not pred():
             await asyncio.sleep(0.05)
+
     await asyncio.wait_for(loop(), timeout_s)
 
 
@@ -55,8 +56,10 @@ def test_upload_download_clear_and_reposition_outside_not_flown() -> None:
             await link.wait_healthy()
             sq = _square(HOME, 100.0)
             c_lat, c_lon = destination(HOME[0], HOME[1], 270.0, 60.0)
-            data = GeofenceData([Polygon([Point(la, lo) for la, lo in sq], FenceType.INCLUSION)],
-                                [Circle(Point(float(c_lat), float(c_lon)), 15.0, FenceType.EXCLUSION)])
+            data = GeofenceData(
+                [Polygon([Point(la, lo) for la, lo in sq], FenceType.INCLUSION)],
+                [Circle(Point(float(c_lat), float(c_lon)), 15.0, FenceType.EXCLUSION)],
+            )
             await link.geofence.upload_geofence(data)
             got = await link.geofence.download_geofence()
             assert len(got.polygons) == 1 and len(got.circles) == 1
@@ -72,6 +75,7 @@ def test_upload_download_clear_and_reposition_outside_not_flown() -> None:
             async def watch() -> None:
                 async for st in link.telemetry.subscribe_status_text():
                     texts.append(st.text)
+
             task = asyncio.ensure_future(watch())
             await link.action.arm()
             await link.action.takeoff()
@@ -98,17 +102,20 @@ def test_upload_download_clear_and_reposition_outside_not_flown() -> None:
             got = await link.geofence.download_geofence()
             assert got.polygons == [] and got.circles == []
             assert not v.fence.active
+
     run(body(), 55)
 
 
 def test_breach_in_flight_triggers_gf_action_return() -> None:
     async def body() -> None:
-        async with flying_fleet([HOME], time_scale=10.0, params={"MIS_TAKEOFF_ALT": 8.0, "GF_ACTION": 3,
-                                                                "RTL_RETURN_ALT": 15.0}) as (fleet, (link,)):
+        async with flying_fleet(
+            [HOME], time_scale=10.0, params={"MIS_TAKEOFF_ALT": 8.0, "GF_ACTION": 3, "RTL_RETURN_ALT": 15.0}
+        ) as (fleet, (link,)):
             v = fleet.vehicles[0]
             await link.wait_healthy()
-            await link.geofence.upload_geofence(GeofenceData([Polygon([Point(a, b) for a, b in _square(HOME, 100.0)],
-                                                                      FenceType.INCLUSION)], []))
+            await link.geofence.upload_geofence(
+                GeofenceData([Polygon([Point(a, b) for a, b in _square(HOME, 100.0)], FenceType.INCLUSION)], [])
+            )
             await link.action.arm()
             await link.action.takeoff()
             await _until(lambda: v.alt_rel_m > 7.7 and v.nav.value == "hold", 20)
@@ -116,11 +123,13 @@ def test_breach_in_flight_triggers_gf_action_return() -> None:
             assert await link.reposition(float(lat), float(lon), HOME[2] + 8.0) == 0
             await _until(lambda: float(distance_m(v.lat_lon[0], v.lat_lon[1], lat, lon)) < 1.0, 20)
             # shrink the fence so the vehicle is now 30 m outside it: breach -> GF_ACTION 3 (return)
-            await link.geofence.upload_geofence(GeofenceData([Polygon([Point(a, b) for a, b in _square(HOME, 50.0)],
-                                                                      FenceType.INCLUSION)], []))
+            await link.geofence.upload_geofence(
+                GeofenceData([Polygon([Point(a, b) for a, b in _square(HOME, 50.0)], FenceType.INCLUSION)], [])
+            )
             await _until(lambda: v.nav.value == "rtl", 5)
             await asyncio.sleep(1.2)
             assert (await link.telemetry.flight_mode()) == FlightMode.RETURN_TO_LAUNCH
             await _until(lambda: not v.armed, 45)
             assert float(distance_m(v.lat_lon[0], v.lat_lon[1], HOME[0], HOME[1])) < 1.0
+
     run(body(), 58)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import asyncio
 
 import pytest
-from sitl_harness import HOME, flying_fleet
 from mavsdk.plugins.telemetry import FlightMode, LandedState
 from mavsdk_util import run
+from sitl_harness import HOME, flying_fleet
 
 from gcs.geo import destination, distance_m
 
@@ -18,6 +18,7 @@ async def _until(pred, timeout_s: float, poll_s: float = 0.05) -> None:
     async def loop() -> None:
         while not pred():
             await asyncio.sleep(poll_s)
+
     await asyncio.wait_for(loop(), timeout_s)
 
 
@@ -37,6 +38,7 @@ def test_connect_health_home_and_identity() -> None:
             assert bat.remaining_percent == pytest.approx(100.0, abs=1.0)
             # BAT1_N_CELLS=4 full at BAT1_V_CHARGED=4.05 V/cell, no load on the ground
             assert bat.voltage_v == pytest.approx(4 * 4.05, abs=0.05)
+
     run(body(), 40)
 
 
@@ -57,7 +59,10 @@ def test_arm_takeoff_reposition_frame5_arrives_then_rtl_disarms() -> None:
             lat, lon = destination(HOME[0], HOME[1], 45.0, 120.0)
             result = await link.reposition(float(lat), float(lon), HOME[2] + 20.0)
             assert result == 0  # MAV_RESULT_ACCEPTED
-            await _until(lambda: float(distance_m(v.lat_lon[0], v.lat_lon[1], lat, lon)) < 1.0 and v.kin.ground_speed_m_s < 0.2, 30)
+            await _until(
+                lambda: float(distance_m(v.lat_lon[0], v.lat_lon[1], lat, lon)) < 1.0 and v.kin.ground_speed_m_s < 0.2,
+                30,
+            )
             assert v.alt_amsl_m == pytest.approx(HOME[2] + 20.0, abs=0.3)
             await asyncio.sleep(0.5)
             pos = await link.telemetry.position()
@@ -71,13 +76,18 @@ def test_arm_takeoff_reposition_frame5_arrives_then_rtl_disarms() -> None:
             await asyncio.sleep(1.2)  # HEARTBEAT / EXTENDED_SYS_STATE at 1 Hz
             assert not await link.telemetry.armed()
             assert (await link.telemetry.landed_state()) == LandedState.ON_GROUND
+
     run(body(), 55)
 
 
 def test_speed_and_climb_limits_hold_during_a_long_leg() -> None:
     """A 300 m leg at MPC_XY_CRUISE=8 takes at least 300/8 s simulated, and no sample exceeds 8 m/s."""
+
     async def body() -> None:
-        async with flying_fleet([HOME], time_scale=8.0, params={"MPC_XY_CRUISE": 8.0, "MIS_TAKEOFF_ALT": 5.0}) as (fleet, (link,)):
+        async with flying_fleet([HOME], time_scale=8.0, params={"MPC_XY_CRUISE": 8.0, "MIS_TAKEOFF_ALT": 5.0}) as (
+            fleet,
+            (link,),
+        ):
             v = fleet.vehicles[0]
             await link.wait_healthy()
             await link.action.arm()
@@ -92,6 +102,7 @@ def test_speed_and_climb_limits_hold_during_a_long_leg() -> None:
                 max_v = max(max_v, v.kin.ground_speed_m_s)
                 max_vz = max(max_vz, v.kin.vz_m_s)
                 return float(distance_m(v.lat_lon[0], v.lat_lon[1], lat, lon)) < 1.0
+
             assert await link.reposition(float(lat), float(lon), HOME[2] + 35.0) == 0
             await _until(sample, 40, poll_s=0.01)
             elapsed = v.t_sim_s - t0
@@ -100,6 +111,7 @@ def test_speed_and_climb_limits_hold_during_a_long_leg() -> None:
             # lower bound: cruise the whole way; upper: plus accelerating/braking at 3 m/s^2 (8/3 s each)
             assert 300.0 / 8.0 <= elapsed <= 300.0 / 8.0 + 2 * 8.0 / 3.0 + 1.0
             assert v.kin.odometer_m == pytest.approx(300.0, abs=1.0)
+
     run(body(), 55)
 
 
@@ -114,6 +126,7 @@ def test_nan_as_int_denied_and_unknown_command_unsupported() -> None:
             ack = await link.command_long(31010, (1.0,))  # MAV_CMD_USER_1: nobody implements it
             assert ack["result"] == 3  # UNSUPPORTED, not silence
             assert [c.result for c in v.commands if c.command in (192, 31010)] == [2, 3]
+
     run(body(), 40)
 
 
@@ -130,6 +143,7 @@ def test_land_command_and_landed_state_sequence() -> None:
                 async for s in link.telemetry.subscribe_landed_state():
                     if not seen or seen[-1] != s:
                         seen.append(s)
+
             task = asyncio.ensure_future(watch())
             await _until(lambda: v.alt_rel_m > 5.8, 20)
             await asyncio.sleep(1.2)
@@ -140,4 +154,5 @@ def test_land_command_and_landed_state_sequence() -> None:
             assert LandedState.IN_AIR in seen and LandedState.LANDING in seen
             assert seen[-1] == LandedState.ON_GROUND
             assert seen.index(LandedState.IN_AIR) < seen.index(LandedState.LANDING)
+
     run(body(), 55)

@@ -69,8 +69,18 @@ def _server():
 
 
 def _item(seq: int, cmd: int, p1: float, lat: float, lon: float):
-    return _Msg("MISSION_ITEM_INT", seq=seq, command=cmd, frame=5, param1=p1, param2=0.0, x=int(lat * 1e7),
-                y=int(lon * 1e7), z=0.0, mission_type=mavlink.MAV_MISSION_TYPE_FENCE)
+    return _Msg(
+        "MISSION_ITEM_INT",
+        seq=seq,
+        command=cmd,
+        frame=5,
+        param1=p1,
+        param2=0.0,
+        x=int(lat * 1e7),
+        y=int(lon * 1e7),
+        z=0.0,
+        mission_type=mavlink.MAV_MISSION_TYPE_FENCE,
+    )
 
 
 def test_fence_upload_requests_each_item_then_acks_and_rejects_bad_polygon() -> None:

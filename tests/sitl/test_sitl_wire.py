@@ -18,9 +18,9 @@ import textwrap
 import time
 
 import pytest
-from sitl_harness import HOME
 from mavsdk_util import free_udp_ports, run
 from pymavlink.dialects.v20 import common as mavlink
+from sitl_harness import HOME
 
 from sitl.runner import SimFleet
 
@@ -44,7 +44,7 @@ class Ground:
         while time.monotonic() < end:
             try:
                 data, self.peer = await asyncio.wait_for(loop.sock_recvfrom(self.sock, 4096), end - time.monotonic())
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 break
             for m in self.mav.parse_buffer(data) or ():
                 if m.get_type() == want and pred(m):
@@ -116,6 +116,7 @@ def test_heartbeat_identity_and_command_int_frames() -> None:
                 assert pv.param_value == 7.0 and fleet.vehicles[0].params["MPC_XY_CRUISE"] == 7.0
         finally:
             g.close()
+
     run(body(), 30)
 
 
@@ -144,14 +145,22 @@ CHILD = textwrap.dedent("""
 
 def test_mavsdk_goto_location_sends_frame0_and_is_refused_with_9() -> None:
     """Issue 5's defect, reproduced: Action.goto_location is COMMAND_INT frame 0, answered 9, not flown."""
+
     async def body() -> None:
         (port,) = free_udp_ports(1)
         async with SimFleet.start([HOME], ports=[port]) as fleet:
             v = fleet.vehicles[0]
             v.set_param("COM_DISARM_PRFLT", 0.0)
             proc = await asyncio.create_subprocess_exec(
-                sys.executable, "-c", CHILD, str(port), str(HOME[0] + 0.001), str(HOME[1]),
-                stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
+                sys.executable,
+                "-c",
+                CHILD,
+                str(port),
+                str(HOME[0] + 0.001),
+                str(HOME[1]),
+                stdout=asyncio.subprocess.PIPE,
+                stderr=asyncio.subprocess.PIPE,
+            )
             try:
                 out, err = await asyncio.wait_for(proc.communicate(), 25)
             finally:
@@ -165,4 +174,5 @@ def test_mavsdk_goto_location_sends_frame0_and_is_refused_with_9() -> None:
             assert lines and lines[0]["goto_location"] != "SUCCESS"
             assert "Received unknown ack" in err.decode()
             assert v.kin.odometer_m == 0.0
+
     run(body(), 40)
