@@ -15,6 +15,7 @@ import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
 from shapely.geometry import Point, Polygon
+from shapely.geometry.base import BaseGeometry
 from shapely.ops import nearest_points
 
 from .geo import LocalFrame
@@ -57,7 +58,8 @@ class Fence:
     exclusions: tuple[tuple[LatLon, ...], ...] = ()
     margin_m: float = 5.0
     frame: LocalFrame | None = None
-    _allowed: object = field(init=False, repr=False, compare=False)
+    _allowed: BaseGeometry = field(init=False, repr=False, compare=False)
+    _shrunk: BaseGeometry = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         frame = self.frame
@@ -73,10 +75,20 @@ class Fence:
         for zone in self.exclusions:
             region = region.difference(Polygon(frame.points_xy(*zip(*zone))))
         object.__setattr__(self, "_allowed", region)
+        # The margin-shrunk area is what nearest_allowed aims for; an area thinner than the margin keeps the whole.
+        shrunk = region.buffer(-self.margin_m) if self.margin_m > 0 else region
+        object.__setattr__(self, "_shrunk", shrunk if not shrunk.is_empty else region)
+        shapely.prepare(region)
+
+    @property
+    def local(self) -> LocalFrame:
+        """The metric frame the fence is drawn in (set in ``__post_init__`` when not given)."""
+        assert self.frame is not None
+        return self.frame
 
     def contains(self, lat_deg: ArrayLike, lon_deg: ArrayLike) -> NDArray[np.bool_]:
         """True where a point is allowed (boundary counts as inside)."""
-        xy = self.frame.points_xy(lat_deg, lon_deg)  # type: ignore[union-attr]
+        xy = self.local.points_xy(lat_deg, lon_deg)
         ok = shapely.covers(self._allowed, shapely.points(xy))
         return np.asarray(ok, dtype=bool).reshape(np.shape(lat_deg))
 
@@ -89,7 +101,7 @@ class Fence:
         only safe for a UAV if the leg to it does not cross an exclusion zone or
         leave a concave inclusion polygon. Broadcast over arrays.
         """
-        frame: LocalFrame = self.frame  # type: ignore[assignment]
+        frame = self.local
         # Project each end in its own (small) shape; an n x m problem has only n + m ends.
         la1, lo1 = np.broadcast_arrays(np.asarray(lat1_deg, dtype=float), np.asarray(lon1_deg, dtype=float))
         la2, lo2 = np.broadcast_arrays(np.asarray(lat2_deg, dtype=float), np.asarray(lon2_deg, dtype=float))
@@ -97,7 +109,6 @@ class Fence:
         x1, y1 = frame.to_xy(la1, lo1)
         x2, y2 = frame.to_xy(la2, lo2)
         region = self._allowed
-        shapely.prepare(region)
         if region.convex_hull.area - region.area <= 1e-9 * max(region.area, 1.0):
             # Convex allowed area: a segment is inside exactly when both ends are.
             in1 = np.asarray(
@@ -121,12 +132,10 @@ class Fence:
         A point already allowed and at least the margin away from the edge is
         returned unchanged.
         """
-        frame: LocalFrame = self.frame  # type: ignore[assignment]
+        frame = self.local
         x, y = frame.to_xy(lat_deg, lon_deg)
         p = Point(float(x), float(y))
-        region = self._allowed
-        shrunk = region.buffer(-self.margin_m) if self.margin_m > 0 else region
-        target = shrunk if not shrunk.is_empty else region
+        target = self._shrunk
         if target.covers(p):
             return float(lat_deg), float(lon_deg)
         q = nearest_points(target, p)[0]
