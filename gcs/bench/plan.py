@@ -15,6 +15,7 @@ import json
 import sys
 import time
 from collections.abc import Callable
+from typing import TypeVar
 
 import numpy as np
 from tqdm import tqdm
@@ -82,9 +83,15 @@ def fleet_for(n_uavs: int):
     return parse_fleet(data, "bench")
 
 
-def best_time(fn: Callable[[], object], repeat: int) -> tuple[float, object]:
-    best, out = float("inf"), None
-    for _ in range(repeat):
+T = TypeVar("T")
+
+
+def best_time(fn: Callable[[], T], repeat: int) -> tuple[float, T]:
+    """Best wall time of ``repeat`` calls (at least one) and the last result."""
+    t = time.perf_counter()
+    out = fn()
+    best = time.perf_counter() - t
+    for _ in range(repeat - 1):
         t = time.perf_counter()
         out = fn()
         best = min(best, time.perf_counter() - t)
@@ -124,7 +131,7 @@ def bench_pipeline(n_ues: int, n_uavs: int, repeat: int, seed: int) -> dict:
     t_km, km = best_time(lambda: solve_assignment(cost), repeat)
     t_gr, gr = best_time(lambda: greedy_assignment(cost), repeat)
     fleet = fleet_for(n_uavs)
-    frame = fleet.geofence.fence().frame
+    frame = fleet.geofence.fence().local
     ue_ll = frame.points_latlon(xy)
     uavs = [UavState(v.id, v.home.lat, v.home.lon, v.home.lat, v.home.lon, 100.0) for v in fleet.vehicles]
     t_pp, plan = best_time(lambda: plan_period(ue_ll, uavs, fleet), repeat)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
 from gcs.config import Airframe
 from gcs.plan.period import COSTS, assign_positions
@@ -41,21 +42,24 @@ def run(args: argparse.Namespace) -> int:
     pairs, total_d, total_e = assign_positions(
         cur.latlon, tgt.latlon, args.cost, Airframe(), row_names=cur.ids, col_names=tgt.ids
     )
+    rows: list[dict[str, Any]] = [
+        {"uav": cur.ids[i], "target": tgt.ids[j], "distance_m": d, "energy_j": e} for i, j, d, e in pairs
+    ]
     out = {
-        "pairs": [{"uav": cur.ids[i], "target": tgt.ids[j], "distance_m": d, "energy_j": e} for i, j, d, e in pairs],
+        "pairs": rows,
         "total_distance_m": total_d,
         "total_energy_j": total_e,
     }
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
-    w = max([5] + [len(p["uav"]) for p in out["pairs"]])
-    wt = max([6] + [len(p["target"]) for p in out["pairs"]])
+    w = max([5] + [len(p["uav"]) for p in rows])
+    wt = max([6] + [len(p["target"]) for p in rows])
     print(f"{'uav':<{w}}  {'target':<{wt}}  {'distance_m':>10}  {'energy_kJ':>9}")
-    for p in out["pairs"]:
+    for p in rows:
         print(f"{p['uav']:<{w}}  {p['target']:<{wt}}  {p['distance_m']:>10.1f}  {p['energy_j'] / 1e3:>9.2f}")
     print(f"{'total':<{w}}  {'':<{wt}}  {total_d:>10.1f}  {total_e / 1e3:>9.2f}")
-    matched = {p["uav"] for p in out["pairs"]}
+    matched = {p["uav"] for p in rows}
     left = [i for i in cur.ids if i not in matched]
     if left:
         print(f"no target: {', '.join(left)}")

@@ -64,7 +64,7 @@ def plot_plan(path: str, fleet: Fleet, ue_latlon: np.ndarray, uavs: list[UavStat
     except ImportError:
         raise InputError("--plot needs matplotlib: pip install 'uavbs-gcs[plot]'") from None
     fence = fence_of(fleet.geofence)
-    frame = fence.frame
+    frame = fence.local
     ue = frame.points_xy(ue_latlon[:, 0], ue_latlon[:, 1])
     tg = (
         frame.points_xy([t.lat for t in plan.targets], [t.lon for t in plan.targets])
@@ -107,7 +107,7 @@ def compare_placements(fleet: Fleet, ue_latlon: np.ndarray, n_uavs: int) -> dict
     ``covered``: UEs of its own cluster inside each disk, no cap; ``served``: fleet-wide,
     capacity-capped (max-flow), as a fraction of all UEs.
     """
-    frame = fence_of(fleet.geofence).frame
+    frame = fence_of(fleet.geofence).local
     xy = frame.points_xy(ue_latlon[:, 0], ue_latlon[:, 1])
     radius = coverage_radius_m(fleet.altitude_m, fleet.placement)
     cap = fleet.placement.capacity_users

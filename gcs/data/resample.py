@@ -33,7 +33,7 @@ class Track:
 
     @property
     def t_s(self) -> NDArray[np.float64]:
-        return self.t0_s + self.step_s * np.arange(len(self))
+        return self.t0_s + self.step_s * np.arange(len(self), dtype=np.float64)
 
 
 def split_points(

@@ -17,7 +17,7 @@ def crowd_area(fleet: Fleet) -> tuple[float, float, float]:
     """(centre lat, centre lon, side in metres) of a square well inside the inclusion fence."""
     fence = fleet.geofence.fence()
     ring = np.asarray(fleet.geofence.inclusion, dtype=float)
-    xy = fence.frame.points_xy(ring[:, 0], ring[:, 1])  # type: ignore[union-attr]
+    xy = fence.local.points_xy(ring[:, 0], ring[:, 1])
     side = 0.6 * float(min(np.ptp(xy[:, 0]), np.ptp(xy[:, 1])))
     homes = np.array([[v.home.lat, v.home.lon] for v in fleet.vehicles])
     return float(homes[:, 0].mean()), float(homes[:, 1].mean()), max(side, 50.0)

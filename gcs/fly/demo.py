@@ -30,7 +30,8 @@ CENTER = (39.9845, 116.3160)
 
 def free_udp_ports(n: int) -> list[int]:
     """``n`` distinct UDP ports free on loopback right now (never a fixed 14540: others run tests too)."""
-    socks, ports = [], []
+    socks: list[socket.socket] = []
+    ports: list[int] = []
     try:
         while len(ports) < n:
             s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -85,7 +85,7 @@ def coverage_of(ue_latlon: np.ndarray, uav_latlon: np.ndarray, fleet: Fleet, rad
         return math.nan
     if len(uav_latlon) == 0:
         return 0.0
-    frame = fleet.geofence.fence().frame
+    frame = fleet.geofence.fence().local
     xy = frame.points_xy(ue_latlon[:, 0], ue_latlon[:, 1])
     cxy = frame.points_xy(uav_latlon[:, 0], uav_latlon[:, 1])
     serving = serve_ues(xy, cxy, radius_m, fleet.placement.capacity_users)
