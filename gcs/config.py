@@ -180,6 +180,13 @@ class Feed(_Strict):
     speedup: Positive = 1.0  # replay/synthetic time compression
     ues: Annotated[int, Field(ge=1)] = 60  # synthetic crowd size
     seed: int = 0
+    # A live feed's ``t`` is Unix time: a fix further than this from the wall clock is dropped (``clock_skew``),
+    # so one bad datagram can neither jump decision time ahead nor anchor it in 1970.
+    max_clock_skew_s: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 10.0
+    # At most this many UEs live at once (a fix within tau); a new id beyond it is dropped (``too_many_ues``).
+    max_ues: Annotated[int, Field(ge=1, le=1_000_000)] = 10_000
+    # A UDP datagram longer than this is dropped unparsed (``oversized``).
+    max_datagram_bytes: Annotated[int, Field(ge=64, le=65507)] = 8192
 
     @model_validator(mode="after")
     def _path_needed(self) -> Feed:
