@@ -16,8 +16,11 @@ from typing import Any
 import numpy as np
 
 from gcs.errors import InputError
+from gcs.predict import registry
+from gcs.predict.protocol import Predictor
 
 _RAW = argparse.RawDescriptionHelpFormatter
+DEFAULT_HORIZON = 100
 ESN_FLAGS = {
     "reservoir": "n_reservoir",
     "spectral_radius": "spectral_radius",
@@ -45,7 +48,11 @@ def _data_args(p: argparse.ArgumentParser, required: bool = True) -> None:
     p.add_argument("--stride", type=int, default=10, help="steps between window starts (default 10 = 30 s)")
     p.add_argument("--step-s", type=float, default=3.0, help="resampling step in seconds (paper: 3)")
     p.add_argument("--history", type=int, default=300, help="history steps (default 300 = 15 min)")
-    p.add_argument("--horizon", type=int, default=100, help="predicted steps (default 100 = 5 min)")
+    p.add_argument(
+        "--horizon",
+        type=int,
+        help=f"predicted steps (default {DEFAULT_HORIZON} = 5 min; eval/plot of a model file: the model's own)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed for the reservoir and the user split")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
@@ -93,6 +100,8 @@ def _esn_params(args: argparse.Namespace) -> dict[str, Any]:
 def _load(args: argparse.Namespace, users: list[str] | None):
     from gcs.data.sources import load_windows
 
+    if args.horizon is None:
+        args.horizon = DEFAULT_HORIZON
     w, summary = load_windows(
         args.data, users, step_s=args.step_s, history_steps=args.history, horizon_steps=args.horizon, stride=args.stride
     )
@@ -115,24 +124,21 @@ def _split(w, args: argparse.Namespace, how: str):
     return w.subset(mask), w.subset(~mask), tr_u, te_u
 
 
-def _make(kind: str, args: argparse.Namespace, horizon: int):
-    from gcs.predict.baselines import ConstantVelocity, KalmanCV, LastPosition
-    from gcs.predict.esn import EchoStateNetwork
+def _make(kind: str, args: argparse.Namespace, horizon: int) -> Predictor:
+    """A fresh model of a registered kind: its ``train_params``, then whichever command-line values it takes."""
+    from gcs.predict import registry
 
-    if kind == "esn":
-        return EchoStateNetwork(**_esn_params(args))
-    if kind == "cv":
-        return ConstantVelocity(horizon, window_steps=args.cv_window)
-    if kind == "kalman":
-        return KalmanCV(horizon, q_over_r=None)
-    if kind == "last":
-        return LastPosition(horizon)
-    raise InputError(f"--model {kind!r}: unknown (esn, cv, kalman, last)")
+    entry = registry.get(kind)
+    if entry is None:
+        raise InputError(f"--model {kind!r}: unknown ({', '.join(registry.names())})")
+    known = entry.cls().get_params()
+    given = {**_esn_params(args), "horizon_steps": horizon, "window_steps": args.cv_window}
+    return entry.cls(**{**entry.train_params, **{k: v for k, v in given.items() if k in known}})
 
 
 # --------------------------------------------------------------------------- train
 def cmd_train(args: argparse.Namespace) -> int:
-    from gcs.predict.baselines import KalmanCV
+    from gcs.predict.evaluate import default_baselines
     from gcs.predict.model_io import save_model
 
     w = _load(args, None)
@@ -151,7 +157,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     model.fit(tr.X_m, tr.Y_m, progress=not args.json)
     fit_s = time.perf_counter() - t0
-    kal = KalmanCV(args.horizon, q_over_r=None).fit(tr.X_m, tr.Y_m)
+    tuned = {k: b.fit(tr.X_m, tr.Y_m).get_params() for k, b in default_baselines(args.horizon).items()}
     meta = {
         "train_users": tr_u,
         "test_users": te_u if args.split != "chrono" else [],
@@ -159,7 +165,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         "train_windows": len(tr),
         "data": str(args.data),
         "fit_s": fit_s,
-        "kalman_q_over_r": kal.q_over_r,
+        "baseline_params": tuned,
         "step_s": args.step_s,
         "history_steps": args.history,
         "horizon_steps": args.horizon,
@@ -186,21 +192,38 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------- eval
-def _models_for_eval(args: argparse.Namespace):
-    from gcs.predict.baselines import KalmanCV
+def _models_for_eval(args: argparse.Namespace) -> tuple[dict[str, Predictor], str, dict[str, Any]]:
+    """(models by name, the name of the evaluated one, its file's meta); sets ``args.horizon`` from the model
+    when not given (a file model predicts its own horizon; a baseline spec follows ``--horizon``)."""
     from gcs.predict.evaluate import default_baselines
     from gcs.predict.model_io import load_model, load_predictor
 
-    meta: dict = {}
-    if str(args.model).endswith(".npz"):
+    meta: dict[str, Any] = {}
+    if str(args.model).endswith(".npz") and ":" not in str(args.model):
         model, meta = load_model(args.model)
     else:
-        model = load_predictor(args.model)
-    horizon = int(getattr(model, "horizon_steps_", getattr(model, "horizon_steps", args.horizon)))
-    models = default_baselines(horizon)
-    models["kalman"] = KalmanCV(horizon, q_over_r=meta.get("kalman_q_over_r", 1e-3))
-    models[model.kind if model.kind not in models else f"{model.kind}-model"] = model
-    return models, meta
+        model = load_predictor(args.model, args.horizon or DEFAULT_HORIZON)
+    if args.horizon is None:
+        args.horizon = model.output_steps()
+    model.ensure_horizon(args.horizon)
+    if model.output_steps() < args.horizon:
+        raise InputError(f"--horizon {args.horizon}: the model {args.model} predicts only {model.output_steps()} steps")
+    models = default_baselines(args.horizon)
+    for bname, params in _tuned_baselines(meta).items():  # as fitted on the model's own training windows
+        if bname in models:
+            models[bname].set_params(**{k: v for k, v in params.items() if k != "horizon_steps"})
+    name = model.kind if model.kind not in models else f"{model.kind}-model"
+    models[name] = model
+    return models, name, meta
+
+
+def _tuned_baselines(meta: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Baseline parameters fitted at training time (``baseline_params``; older files: ``kalman_q_over_r``)."""
+    if "baseline_params" in meta:
+        return dict(meta["baseline_params"])
+    if meta.get("kalman_q_over_r") is not None:
+        return {"kalman": {"q_over_r": meta["kalman_q_over_r"]}}
+    return {}
 
 
 def _eval_users(args: argparse.Namespace, meta: dict) -> list[str] | None:
@@ -235,9 +258,9 @@ def _table(res: dict) -> str:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from gcs.predict.evaluate import evaluate
+    from gcs.predict.evaluate import evaluate_predictions
 
-    models, meta = _models_for_eval(args)
+    models, _, meta = _models_for_eval(args)
     users = _eval_users(args, meta)
     w = _load(args, users)
     if meta.get("split") == "chrono" and meta.get("chrono_cut_s") is not None:
@@ -245,7 +268,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         w = w.subset(keep)
         if len(w) == 0:
             raise InputError("no windows after the model's chronological cut")
-    res = evaluate(models, w, progress=not args.json)
+    preds = {k: m.predict(w.X_m, progress=not args.json)[:, : args.horizon] for k, m in models.items()}
+    res = evaluate_predictions(preds, w)
     res["users"] = sorted(set(w.ue_id.tolist()))
     if args.json:
         print(json.dumps(res))
@@ -256,7 +280,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 # --------------------------------------------------------------------------- plot
 def cmd_plot(args: argparse.Namespace) -> int:
-    from gcs.predict import plots
+    from gcs.predict import plots, registry
 
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -272,11 +296,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
     if args.model:
         if not args.data:
             raise InputError("--model needs --data to plot predictions")
-        models, meta = _models_for_eval(args)
+        models, main, meta = _models_for_eval(args)
         w = _load(args, _eval_users(args, meta))
-        shown = [k for k in models if k not in ("last", "cv", "cv30", "kalman")] + ["cv30", "kalman"]
-        preds = {k: models[k].predict(w.X_m) for k in shown}
-        main = next((k for k in preds if k.startswith("esn")), next(iter(preds)))
+        shown = [main] + [k for k in registry.plotted_baselines() if k in models and k != main]
+        preds = {k: models[k].predict(w.X_m)[:, : args.horizon] for k in shown}
         err = np.linalg.norm(preds[main] - w.Y_m, axis=-1).mean(axis=1)
         moving = np.linalg.norm(w.Y_m[:, -1], axis=-1) > 100.0
         cand = np.flatnonzero(moving) if moving.any() else np.arange(len(w))
@@ -286,7 +309,9 @@ def cmd_plot(args: argparse.Namespace) -> int:
         plots.plot_lonlat(w, preds, idx, out / "lonlat.png")
         plots.plot_track(w, preds, idx, out / "track.png")
         plots.plot_error_curves(
-            w, {**preds, **{k: models[k].predict(w.X_m) for k in ("cv", "last")}}, out / "error_vs_lookahead.png"
+            w,
+            {**preds, **{k: m.predict(w.X_m)[:, : args.horizon] for k, m in models.items() if k not in preds}},
+            out / "error_vs_lookahead.png",
         )
         written += [out / "lonlat.png", out / "track.png", out / "error_vs_lookahead.png"]
     if not written:
@@ -440,7 +465,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     _data_args(t)
     _esn_args(t)
     t.add_argument(
-        "--model", default="esn", choices=["esn", "cv", "kalman", "last"], help="predictor kind (default esn)"
+        "--model",
+        default="esn",
+        choices=registry.names(),
+        help="predictor kind (default esn): " + "; ".join(f"{k.name}: {k.summary}" for k in registry.kinds().values()),
     )
     t.add_argument("--cv-window", type=int, default=10, help="constant-velocity window in steps (--model cv)")
     t.add_argument(
@@ -463,7 +491,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "Without --users the model file's held-out users are used.",
     )
     _data_args(e)
-    e.add_argument("--model", required=True, help="model .npz, or a baseline spec: cv, cv:WINDOW, last, kalman")
+    e.add_argument("--model", required=True, help=f"model .npz, or a spec: {registry.spec_help()}")
     e.set_defaults(func=cmd_eval)
 
     pl = ps.add_parser(
@@ -474,7 +502,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "  gcs predict plot --study study.json --out-dir figs",
     )
     _data_args(pl, required=False)
-    pl.add_argument("--model", help="model .npz or baseline spec")
+    pl.add_argument("--model", help=f"model .npz, or a spec: {registry.spec_help()}")
     pl.add_argument("--study", help="JSON written by 'gcs predict study --json' (error vs reservoir size)")
     pl.add_argument("--index", type=int, help="window to draw (default: a typical one: median ESN error)")
     pl.add_argument("--out-dir", default=".", help="folder for the PNG files")

@@ -27,6 +27,7 @@ from ..config import Fleet
 from ..errors import InputError
 from ..feed.base import Window
 from ..geo import LocalFrame
+from ..predict.protocol import Predictor
 
 
 @dataclass(frozen=True)
@@ -56,15 +57,13 @@ def lead_s(fleet: Fleet) -> float:
     return fleet.period_s / 2.0
 
 
-def prepare_model(model: Any, fleet: Fleet) -> Any:
-    """Give a baseline enough horizon for the lead; check that a fixed-horizon model (ESN) reaches it."""
-    need = max(1, int(math.ceil(lead_s(fleet) / fleet.prediction.step_s)))
-    if hasattr(model, "horizon_steps") and getattr(model, "kind", "") != "esn":
-        model.horizon_steps = max(int(model.horizon_steps), need)
+def prepare_model(model: Predictor, fleet: Fleet) -> Predictor:
+    """Give an extrapolating model enough horizon for the lead (a fixed-horizon model keeps its own)."""
+    model.ensure_horizon(max(1, int(math.ceil(lead_s(fleet) / fleet.prediction.step_s))))
     return model
 
 
-def predict_window(model: Any, window: Window, fleet: Fleet, frame: LocalFrame) -> Prediction:
+def predict_window(model: Predictor, window: Window, fleet: Fleet, frame: LocalFrame) -> Prediction:
     """Predicted mid-period position of every present UE of ``window``."""
     w = window.filled()
     n = w.n_ues

@@ -7,10 +7,15 @@ return (n, horizon_steps, 2). They are exact on the motions they assume
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Mapping
+from typing import Any, Self
 
 import numpy as np
 from numpy.typing import NDArray
+
+from gcs.predict.protocol import PredictorKind
+
+Array = NDArray[np.float64]
 
 
 class _Baseline:
@@ -23,14 +28,28 @@ class _Baseline:
     def get_params(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in self._param_names}
 
-    def fit(self, X: NDArray, Y: NDArray, progress: bool = False) -> _Baseline:
+    def set_params(self, **params: Any) -> Self:
+        for k, v in params.items():
+            if k not in self._param_names:
+                raise ValueError(f"unknown {self.kind} parameter {k!r}")
+            setattr(self, k, v)
+        return self
+
+    def fit(self, X: Array, Y: Array, progress: bool = False) -> Self:
         self.horizon_steps = int(np.asarray(Y).shape[1])
         return self
 
-    def state_arrays(self) -> dict[str, NDArray]:
+    def output_steps(self) -> int:
+        return int(self.horizon_steps)
+
+    def ensure_horizon(self, steps: int) -> None:
+        """Extrapolation reaches any horizon."""
+        self.horizon_steps = max(int(self.horizon_steps), int(steps))
+
+    def state_arrays(self) -> dict[str, NDArray[Any]]:
         return {}
 
-    def load_arrays(self, a: dict[str, NDArray]) -> _Baseline:
+    def load_arrays(self, a: Mapping[str, NDArray[Any]]) -> Self:
         return self
 
 
@@ -39,7 +58,7 @@ class LastPosition(_Baseline):
 
     kind = "last"
 
-    def predict(self, X: NDArray, progress: bool = False) -> NDArray:
+    def predict(self, X: Array, progress: bool = False) -> Array:
         X = np.asarray(X, dtype=float)
         return np.repeat(X[:, -1:, :], self.horizon_steps, axis=1)
 
@@ -54,7 +73,7 @@ class ConstantVelocity(_Baseline):
         super().__init__(horizon_steps)
         self.window_steps = window_steps
 
-    def predict(self, X: NDArray, progress: bool = False) -> NDArray:
+    def predict(self, X: Array, progress: bool = False) -> Array:
         X = np.asarray(X, dtype=float)
         w = int(min(max(self.window_steps, 1), X.shape[1] - 1))
         v = (X[:, -1] - X[:, -1 - w]) / w
@@ -80,7 +99,7 @@ class KalmanCV(_Baseline):
         self.q_over_r = q_over_r
 
     @staticmethod
-    def _gains(n_steps: int, q_over_r: float) -> NDArray:
+    def _gains(n_steps: int, q_over_r: float) -> Array:
         F = np.array([[1.0, 1.0], [0.0, 1.0]])
         Q = q_over_r * np.array([[1 / 3, 1 / 2], [1 / 2, 1.0]])
         P = np.diag([1.0, 1e4])  # r = 1: first fix known to GPS accuracy, velocity unknown
@@ -93,7 +112,7 @@ class KalmanCV(_Baseline):
             P = P - np.outer(K[t], P[0, :])
         return K
 
-    def filter(self, X: NDArray, q_over_r: float) -> tuple[NDArray, NDArray]:
+    def filter(self, X: Array, q_over_r: float) -> tuple[Array, Array]:
         """Filtered position and velocity (metres, metres/step) at the last history step."""
         X = np.asarray(X, dtype=float)
         K = self._gains(X.shape[1], q_over_r)
@@ -107,12 +126,12 @@ class KalmanCV(_Baseline):
             v = v + K[t, 1] * r
         return p, v
 
-    def _predict_with(self, X: NDArray, q: float) -> NDArray:
+    def _predict_with(self, X: Array, q: float) -> Array:
         p, v = self.filter(X, q)
         k = np.arange(1, self.horizon_steps + 1, dtype=float)
         return p[:, None, :] + k[None, :, None] * v[:, None, :]
 
-    def fit(self, X: NDArray, Y: NDArray, progress: bool = False) -> KalmanCV:
+    def fit(self, X: Array, Y: Array, progress: bool = False) -> Self:
         super().fit(X, Y)
         if self.q_over_r is None:
             X = np.asarray(X, dtype=float)
@@ -122,8 +141,64 @@ class KalmanCV(_Baseline):
             self.q_over_r = float(self.GRID[int(np.argmin(errs))])
         return self
 
-    def predict(self, X: NDArray, progress: bool = False) -> NDArray:
+    def predict(self, X: Array, progress: bool = False) -> Array:
         return self._predict_with(X, 1e-3 if self.q_over_r is None else self.q_over_r)
 
 
-BASELINES = {"last": LastPosition, "cv": ConstantVelocity, "kalman": KalmanCV}
+def _no_arg(name: str, arg: str) -> None:
+    if arg:
+        raise ValueError(f"{name} takes no argument")
+
+
+def _last(arg: str, horizon_steps: int) -> LastPosition:
+    _no_arg("last", arg)
+    return LastPosition(horizon_steps)
+
+
+def _cv(arg: str, horizon_steps: int) -> ConstantVelocity:
+    try:
+        window = int(arg) if arg else 10
+    except ValueError:
+        raise ValueError("the window must be an integer number of steps") from None
+    if window < 1:
+        raise ValueError("the window must be at least 1 step")
+    return ConstantVelocity(horizon_steps, window_steps=window)
+
+
+def _kalman(arg: str, horizon_steps: int) -> KalmanCV:
+    _no_arg("kalman", arg)
+    return KalmanCV(horizon_steps)
+
+
+PREDICTOR_KINDS = (
+    PredictorKind(
+        "last",
+        LastPosition,
+        "the UE stays where it was last seen",
+        "last",
+        _last,
+        baselines={"last": LastPosition},
+        styles={"last": {"color": "tab:brown", "ls": ":"}},
+    ),
+    PredictorKind(
+        "cv",
+        ConstantVelocity,
+        "constant velocity over the last WINDOW steps (default 10)",
+        "cv[:WINDOW]",
+        _cv,
+        baselines={"cv": lambda h: ConstantVelocity(h, window_steps=10), "cv30": lambda h: ConstantVelocity(h, 30)},
+        plotted=("cv30",),
+        styles={"cv": {"color": "tab:gray", "ls": ":"}, "cv30": {"color": "tab:olive", "ls": ":"}},
+    ),
+    PredictorKind(
+        "kalman",
+        KalmanCV,
+        "constant-velocity Kalman filter (noise ratio tuned on the training windows)",
+        "kalman",
+        _kalman,
+        train_params={"q_over_r": None},
+        baselines={"kalman": lambda h: KalmanCV(h, q_over_r=None)},
+        plotted=("kalman",),
+        styles={"kalman": {"color": "tab:green", "ls": "-."}},
+    ),
+)

@@ -46,7 +46,8 @@ True
 from __future__ import annotations
 
 import sys
-from typing import Any
+from collections.abc import Mapping
+from typing import Any, Self
 
 import numpy as np
 import scipy.linalg
@@ -55,6 +56,7 @@ import scipy.sparse.linalg
 from numpy.typing import NDArray
 
 from gcs.predict.kinematics import N_INPUTS, KinState, cv_body, encode, encode_sequence, frame, from_body, to_body
+from gcs.predict.protocol import PredictorKind
 
 MODES = ("direct", "autoregressive")
 
@@ -161,7 +163,7 @@ class EchoStateNetwork:
             )
         }
 
-    def set_params(self, **params: Any) -> EchoStateNetwork:
+    def set_params(self, **params: Any) -> Self:
         for k, v in params.items():
             if k not in self.get_params():
                 raise ValueError(f"unknown ESN parameter {k!r}")
@@ -266,7 +268,7 @@ class EchoStateNetwork:
         return np.hstack([x.astype(float), u, np.ones((x.shape[0], 1))])
 
     # ------------------------------------------------------------------ training
-    def fit(self, X: NDArray[np.float64], Y: NDArray[np.float64], progress: bool = False) -> EchoStateNetwork:
+    def fit(self, X: NDArray[np.float64], Y: NDArray[np.float64], progress: bool = False) -> Self:
         """Train the readout on windows ``X`` (n, H, 2) -> ``Y`` (n, F, 2) (metres, relative to X's last point)."""
         X = np.asarray(X, dtype=float)
         Y = np.asarray(Y, dtype=float)
@@ -473,7 +475,9 @@ class EchoStateNetwork:
             "shape": np.array([self.history_steps_, self.horizon_steps_]),
         }
 
-    def load_arrays(self, a: dict[str, NDArray]) -> EchoStateNetwork:
+    def load_arrays(self, a: Mapping[str, NDArray[Any]]) -> Self:
+        """Restore the learned arrays; ``ValueError`` naming the array when one is missing or does not fit."""
+        self._check_arrays(a)
         n = self.n_reservoir
         self.W_in_ = np.asarray(a["W_in"], dtype=float)
         self.b_ = np.asarray(a["b"], dtype=float)
@@ -483,3 +487,54 @@ class EchoStateNetwork:
         self.log_scale_range_ = np.asarray(a["log_scale_range"], dtype=float)
         self.history_steps_, self.horizon_steps_ = (int(v) for v in a["shape"])
         return self
+
+    def _check_arrays(self, a: Mapping[str, NDArray[Any]]) -> None:
+        need = {"W_in", "b", "W_data", "W_indices", "W_indptr", "W_out", "log_scale_range", "shape"}
+        missing = need - set(a)
+        if missing:
+            raise ValueError(f"ESN model is missing array(s): {', '.join(sorted(missing))}")
+        n = self.n_reservoir
+        if a["W_in"].shape != (n, N_INPUTS) or a["b"].shape != (n,) or a["W_indptr"].shape != (n + 1,):
+            raise ValueError(
+                f"reservoir arrays do not match n_reservoir={n} (W_in {a['W_in'].shape}, b {a['b'].shape})"
+            )
+        idx = a["W_indices"]
+        if a["W_data"].shape != idx.shape or (idx.size and (idx.max() >= n or idx.min() < 0)):
+            raise ValueError("sparse reservoir matrix is inconsistent")
+        if a["shape"].shape != (2,):
+            raise ValueError("'shape' must hold (history_steps, horizon_steps)")
+        n_out = 2 * int(a["shape"][1]) if self.mode == "direct" else 2
+        want = (len(self.speed_bins_mps) + 1, n + N_INPUTS + 1, n_out)
+        if a["W_out"].shape != want:
+            raise ValueError(
+                f"W_out has shape {a['W_out'].shape}, expected {want} for N_x={n}, mode={self.mode}, "
+                f"{want[0]} speed bin(s)"
+            )
+
+    # ------------------------------------------------------------------ horizon
+    def output_steps(self) -> int:
+        """The horizon the model was trained for (its readout's length in direct mode)."""
+        return int(self.horizon_steps_)
+
+    def ensure_horizon(self, steps: int) -> None:
+        """A trained ESN keeps its horizon: callers that need more read :meth:`output_steps` and hold the last point."""
+
+
+def _from_spec(arg: str, horizon_steps: int) -> EchoStateNetwork:
+    from gcs.predict.model_io import DEFAULT_ESN, load_model
+
+    model = load_model(arg or DEFAULT_ESN, expect_kind="esn")[0]
+    assert isinstance(model, EchoStateNetwork)
+    return model
+
+
+PREDICTOR_KINDS = (
+    PredictorKind(
+        "esn",
+        EchoStateNetwork,
+        "Echo State Network from a model file (plain 'esn': the shipped synthetic-trained model)",
+        "esn[:PATH.npz]",
+        _from_spec,
+        styles={"esn": {"color": "tab:blue", "ls": "--"}},
+    ),
+)

@@ -19,20 +19,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.data.windows import Windows
-from gcs.predict.baselines import ConstantVelocity, KalmanCV, LastPosition
+from gcs.predict import registry
 from gcs.predict.metrics import ade_m, fde_m, speed_class, turn_weights, weighted_rmse
+from gcs.predict.protocol import Predictor
 
 HORIZONS_MIN = (1.0, 2.5, 5.0)
 
 
-def default_baselines(horizon_steps: int = 100) -> dict[str, Any]:
-    """The baselines every evaluation includes (Kalman noise ratio tuned on the training windows)."""
-    return {
-        "last": LastPosition(horizon_steps),
-        "cv": ConstantVelocity(horizon_steps, window_steps=10),
-        "cv30": ConstantVelocity(horizon_steps, window_steps=30),
-        "kalman": KalmanCV(horizon_steps, q_over_r=None),
-    }
+def default_baselines(horizon_steps: int = 100) -> dict[str, Predictor]:
+    """The baselines every evaluation includes: each registered kind's ``baselines`` (:mod:`gcs.predict.registry`)."""
+    return registry.baselines(horizon_steps)
 
 
 def _hkey(minutes: float) -> str:

@@ -1,9 +1,11 @@
 """Model files (``.npz``, never pickle) and the one factory the controller calls, :func:`load_predictor`.
 
-A file holds ``kind`` (``esn``, ``cv``, ``last``, ``kalman``), ``format``,
+A file holds ``kind`` (a registered kind: :mod:`gcs.predict.registry`), ``format``,
 ``params`` (JSON of the constructor arguments), ``meta`` (JSON: training users,
-data summary) and the learned arrays. Wrong kind, missing arrays or shapes
-that do not match the parameters are an :class:`InputError` naming the file.
+data summary) and the learned arrays. A wrong kind, missing arrays, shapes that
+do not match the parameters, non-finite weights, or members that would
+decompress to more than :data:`MAX_UNCOMPRESSED_BYTES` are an :class:`InputError`
+naming the file; nothing is decompressed before the sizes are checked.
 """
 
 from __future__ import annotations
@@ -14,106 +16,101 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from gcs.errors import InputError
-from gcs.predict.baselines import BASELINES
-from gcs.predict.esn import EchoStateNetwork
-from gcs.predict.kinematics import N_INPUTS
+from gcs.predict import registry
+from gcs.predict.protocol import Predictor
 
 FORMAT = "uavbs-gcs-predictor/1"
 #: Small ESN (N_x=200, 0.7 MB) trained on SYNTHETIC mobility only (``gcs.data.synthetic``), for demos and the
 #: controller's default; retrain on real traces for real use (docs/prediction.md).
 DEFAULT_ESN = Path(__file__).resolve().parent / "models" / "esn-synthetic.npz"
-KINDS = {"esn": EchoStateNetwork, **BASELINES}
+#: Largest total a model file may decompress to. An N_x = 5000 ESN with three speed bins is ~25 MB.
+MAX_UNCOMPRESSED_BYTES = 512 * 2**20
 
 
-def save_model(model: Any, path: str | Path, meta: dict | None = None) -> None:
+def save_model(model: Predictor, path: str | Path, meta: dict[str, Any] | None = None) -> None:
     """Write a fitted predictor to ``path`` (.npz)."""
-    arrays = {f"a_{k}": np.asarray(v) for k, v in model.state_arrays().items()}
-    np.savez_compressed(
-        Path(path),
-        kind=np.array(model.kind),
-        format=np.array(FORMAT),
-        params=np.array(json.dumps(model.get_params())),
-        meta=np.array(json.dumps(meta or {})),
-        **arrays,
-    )
+    arrays: dict[str, NDArray[Any]] = {f"a_{k}": np.asarray(v) for k, v in model.state_arrays().items()}
+    arrays["kind"] = np.array(model.kind)
+    arrays["format"] = np.array(FORMAT)
+    arrays["params"] = np.array(json.dumps(model.get_params()))
+    arrays["meta"] = np.array(json.dumps(meta or {}))
+    np.savez_compressed(Path(path), **arrays)  # type: ignore[arg-type]  # numpy's stub types **kwds as allow_pickle
 
 
-def _check_esn_shapes(m: EchoStateNetwork, a: dict[str, np.ndarray], where: str) -> None:
-    n = m.n_reservoir
-    if a["W_in"].shape != (n, N_INPUTS) or a["b"].shape != (n,) or a["W_indptr"].shape != (n + 1,):
-        raise InputError(
-            f"{where}: reservoir arrays do not match n_reservoir={n} (W_in {a['W_in'].shape}, b {a['b'].shape})"
-        )
-    if a["W_data"].shape != a["W_indices"].shape or (
-        a["W_indices"].size and (a["W_indices"].max() >= n or a["W_indices"].min() < 0)
-    ):
-        raise InputError(f"{where}: sparse reservoir matrix is inconsistent")
-    if a["shape"].shape != (2,):
-        raise InputError(f"{where}: 'shape' must hold (history_steps, horizon_steps)")
-    n_out = 2 * int(a["shape"][1]) if m.mode == "direct" else 2
-    want = (len(m.speed_bins_mps) + 1, n + N_INPUTS + 1, n_out)
-    if a["W_out"].shape != want:
-        raise InputError(
-            f"{where}: W_out has shape {a['W_out'].shape}, expected {want} for N_x={n}, mode={m.mode}, "
-            f"{want[0]} speed bin(s)"
-        )
-
-
-def load_model(path: str | Path, expect_kind: str | None = None) -> tuple[Any, dict]:
-    """Read a predictor and its ``meta`` from ``path``; clear :class:`InputError` on any problem."""
-    path = Path(path)
+def _check_sizes(path: Path) -> None:
+    """Refuse a zip bomb from the member headers alone (zipfile never inflates past the declared size)."""
     try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
+        with zipfile.ZipFile(path) as zf:
+            total = sum(info.file_size for info in zf.infolist())
     except FileNotFoundError as err:
         raise InputError(f"{path}: no such model file") from err
+    except (OSError, zipfile.BadZipFile, EOFError, ValueError) as err:
+        raise InputError(f"{path}: not a model file (.npz): {err}") from err
+    if total > MAX_UNCOMPRESSED_BYTES:
+        raise InputError(
+            f"{path}: members decompress to {total / 2**20:.0f} MiB, more than the "
+            f"{MAX_UNCOMPRESSED_BYTES / 2**20:.0f} MiB a model may hold: refused"
+        )
+
+
+def _read(path: Path) -> dict[str, NDArray[Any]]:
+    _check_sizes(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
         raise InputError(f"{path}: not a model file (.npz): {err}") from err
+
+
+def load_model(path: str | Path, expect_kind: str | None = None) -> tuple[Predictor, dict[str, Any]]:
+    """Read a predictor and its ``meta`` from ``path``; clear :class:`InputError` on any problem."""
+    path = Path(path)
+    data = _read(path)
     for key in ("kind", "format", "params"):
         if key not in data:
             raise InputError(f"{path}: not a uavbs-gcs model file (missing '{key}')")
     kind, fmt = str(data["kind"]), str(data["format"])
     if fmt != FORMAT:
         raise InputError(f"{path}: unsupported model format {fmt!r} (expected {FORMAT!r})")
-    if kind not in KINDS:
-        raise InputError(f"{path}: unknown model kind {kind!r} (known: {', '.join(KINDS)})")
+    entry = registry.get(kind)
+    if entry is None:
+        raise InputError(f"{path}: unknown model kind {kind!r} (known: {', '.join(registry.names())})")
     if expect_kind and kind != expect_kind:
         raise InputError(f"{path}: model kind is {kind!r}, expected {expect_kind!r}")
     try:
         params = json.loads(str(data["params"]))
         meta = json.loads(str(data.get("meta", "{}")))
-        model = KINDS[kind](**params)
+        model = entry.cls(**params)
     except (json.JSONDecodeError, TypeError, ValueError) as err:
         raise InputError(f"{path}: bad model parameters: {err}") from err
     arrays = {k[2:]: v for k, v in data.items() if k.startswith("a_")}
-    if kind == "esn":
-        need = {"W_in", "b", "W_data", "W_indices", "W_indptr", "W_out", "log_scale_range", "shape"}
-        missing = need - set(arrays)
-        if missing:
-            raise InputError(f"{path}: ESN model is missing array(s): {', '.join(sorted(missing))}")
-        _check_esn_shapes(model, arrays, str(path))
-    model.load_arrays(arrays)
+    for name, a in arrays.items():
+        if a.dtype.kind in "fc" and not np.all(np.isfinite(a)):
+            raise InputError(f"{path}: array {name!r} holds {int((~np.isfinite(a)).sum())} NaN/infinite value(s)")
+    try:
+        model.load_arrays(arrays)
+    except (ValueError, KeyError) as err:
+        raise InputError(f"{path}: {err}") from err
     return model, meta
 
 
-def load_predictor(spec: str) -> Any:
-    """The controller's factory: ``"cv"``, ``"cv:WINDOW"``, ``"last"``, ``"kalman"``, ``"esn"`` (the shipped synthetic
-    model :data:`DEFAULT_ESN`), ``"esn:PATH.npz"`` or ``"PATH.npz"``. Unknown specs and bad files are an :class:`InputError`."""
+def load_predictor(spec: str, horizon_steps: int = 100) -> Predictor:
+    """The one factory: a registered spec (``registry.spec_help()``: ``cv``, ``cv:WINDOW``, ``last``, ``kalman``,
+    ``esn`` = the shipped synthetic model :data:`DEFAULT_ESN`, ``esn:PATH.npz``, ...) or ``PATH.npz``.
+
+    ``horizon_steps`` is what an extrapolating baseline predicts; a file model keeps its own.
+    Unknown specs and bad files are an :class:`InputError`."""
     spec = str(spec).strip()
     name, _, arg = spec.partition(":")
-    if name == "cv":
+    entry = registry.get(name)
+    if entry is not None:
         try:
-            return BASELINES["cv"](window_steps=int(arg) if arg else 10)
+            return entry.from_spec(arg, horizon_steps)
         except ValueError as err:
-            raise InputError(f"predictor spec {spec!r}: window must be an integer number of steps") from err
-    if name in ("last", "kalman") and not arg:
-        return BASELINES[name]()
-    if name == "esn":
-        return load_model(arg or DEFAULT_ESN, expect_kind="esn")[0]
+            raise InputError(f"predictor spec {spec!r}: {err}") from err
     if spec.endswith(".npz"):
         return load_model(spec)[0]
-    raise InputError(
-        f"unknown predictor spec {spec!r} (use cv, cv:WINDOW, last, kalman, esn, esn:PATH.npz or PATH.npz)"
-    )
+    raise InputError(f"unknown predictor spec {spec!r} (use {registry.spec_help()} or PATH.npz)")

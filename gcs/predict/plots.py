@@ -15,14 +15,13 @@ from numpy.typing import NDArray
 
 from gcs.data.windows import Windows
 from gcs.errors import InputError
+from gcs.predict import registry
 
-_STYLE = {
-    "esn": dict(color="tab:blue", ls="--"),
-    "cv": dict(color="tab:gray", ls=":"),
-    "cv30": dict(color="tab:olive", ls=":"),
-    "kalman": dict(color="tab:green", ls="-."),
-    "last": dict(color="tab:brown", ls=":"),
-}
+
+def _style(name: str) -> dict[str, str]:
+    """The registered line style of a predictor (:attr:`PredictorKind.styles`); matplotlib's default otherwise."""
+    styles = registry.styles()
+    return styles.get(name, styles.get(name.split("-")[0], {}))
 
 
 def _plt():
@@ -45,7 +44,7 @@ def plot_lonlat(w: Windows, preds: dict[str, NDArray], index: int, path: str | P
     for ax, col, label in ((axes[0], 1, "longitude (deg)"), (axes[1], 0, "latitude (deg)")):
         ax.plot(steps, true[:, col], color="tab:red", lw=2, label="actual")
         for name, p in preds.items():
-            ax.plot(steps, w.to_latlon(p[index : index + 1])[0][:, col], label=name, **_STYLE.get(name, {}))
+            ax.plot(steps, w.to_latlon(p[index : index + 1])[0][:, col], label=name, **_style(name))
         ax.set_ylabel(label)
         ax.ticklabel_format(useOffset=False)
         ax.grid(alpha=0.3)
@@ -65,7 +64,7 @@ def plot_track(w: Windows, preds: dict[str, NDArray], index: int, path: str | Pa
     ax.plot(X[:, 0], X[:, 1], color="black", lw=1, label="history (15 min)")
     ax.plot(Y[:, 0], Y[:, 1], color="tab:red", ls=":", lw=2, label="actual (5 min)")
     for name, p in preds.items():
-        ax.plot(p[index, :, 0], p[index, :, 1], label=name, **_STYLE.get(name, {}))
+        ax.plot(p[index, :, 0], p[index, :, 1], label=name, **_style(name))
     ax.plot([0], [0], "ko", ms=4)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("east (m)")
@@ -83,7 +82,7 @@ def plot_error_curves(w: Windows, preds: dict[str, NDArray], path: str | Path, t
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     t_min = np.arange(1, w.Y_m.shape[1] + 1) * w.step_s / 60.0
     for name, p in preds.items():
-        ax.plot(t_min, np.linalg.norm(p - w.Y_m, axis=-1).mean(axis=0), label=name, **_STYLE.get(name, {}))
+        ax.plot(t_min, np.linalg.norm(p - w.Y_m, axis=-1).mean(axis=0), label=name, **_style(name))
     ax.set_xlabel("look-ahead (min)")
     ax.set_ylabel("mean error (m)")
     ax.set_title(title or f"{len(w)} windows")
@@ -102,7 +101,7 @@ def plot_size_study(study: dict, path: str | Path) -> None:
     for ax, key, label in ((axes[0], "ade_m", "ADE over 5 min (m)"), (axes[1], "rmse_deg", "weighted RMSE (deg)")):
         ax.plot(sizes, [study["esn"][str(s)][key] for s in sizes], "o-", color="tab:blue", label="esn")
         for name, m in study.get("baselines", {}).items():
-            ax.axhline(m[key], label=name, **_STYLE.get(name, {}))
+            ax.axhline(m[key], label=name, **_style(name))
         ax.set_xlabel("reservoir size N_x")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)

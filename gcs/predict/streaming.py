@@ -17,8 +17,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.predict.esn import EchoStateNetwork
 from gcs.predict.kinematics import N_INPUTS, KinState
+from gcs.predict.protocol import Predictor, StatefulPredictor
 
 
 class StreamingPredictor:
@@ -32,19 +32,18 @@ class StreamingPredictor:
     [[30.0, 0.0], [40.0, 0.0]]
     """
 
-    def __init__(self, model, history_steps: int | None = None) -> None:
+    def __init__(self, model: Predictor, history_steps: int | None = None) -> None:
         self.model = model
-        self.is_esn = isinstance(model, EchoStateNetwork)
+        #: the model advances its own per-UE state (the ESN); otherwise a ring buffer of positions is re-predicted
+        self.stateful: StatefulPredictor | None = model if isinstance(model, StatefulPredictor) else None
         self.history_steps = int(history_steps or getattr(model, "history_steps_", 300))
         self._index: dict[str, int] = {}
         self._last = np.zeros((0, 2))
         self._count = np.zeros(0, dtype=np.int64)
-        if self.is_esn:
-            self._x = np.zeros((0, model.n_reservoir))
-            self._u = np.zeros((0, N_INPUTS))
-            self._kin = KinState.zeros(0, model.normalise)
-        else:
-            self._buf = np.zeros((0, self.history_steps, 2))
+        self._buf = np.zeros((0, self.history_steps, 2))
+        if self.stateful is not None:
+            x, self._kin, self._u = self.stateful.init_state(0)
+            self._x = np.zeros((0, x.shape[1]))
 
     def __len__(self) -> int:
         return len(self._index)
@@ -59,10 +58,10 @@ class StreamingPredictor:
                 self._index[u] = n0 + i
             self._last = np.vstack([self._last, np.zeros((k, 2))])
             self._count = np.concatenate([self._count, np.zeros(k, dtype=np.int64)])
-            if self.is_esn:
-                self._x = np.vstack([self._x, np.zeros((k, self.model.n_reservoir))])
+            if self.stateful is not None:
+                self._x = np.vstack([self._x, np.zeros((k, self._x.shape[1]))])
                 self._u = np.vstack([self._u, np.zeros((k, N_INPUTS))])
-                z = KinState.zeros(k)
+                z = KinState.zeros(k, self._kin.normalise)
                 self._kin = KinState(
                     np.vstack([self._kin.v, z.v]),
                     np.concatenate([self._kin.s, z.s]),
@@ -79,12 +78,12 @@ class StreamingPredictor:
         if xy.shape[0] != len(ue_ids):
             raise ValueError(f"{len(ue_ids)} ids but {xy.shape[0]} positions")
         rows = self._rows(list(ue_ids), create=True)
-        if self.is_esn:
+        if self.stateful is not None:
             seen = self._count[rows] > 0
             r = rows[seen]
             if r.size:
                 kin = self._kin.take(r)
-                x, u = self.model.step(self._x[r], kin, xy[seen] - self._last[r])
+                x, u = self.stateful.step(self._x[r], kin, xy[seen] - self._last[r])
                 self._x[r], self._u[r] = x, u
                 self._kin.put(r, kin)
         else:
@@ -99,8 +98,8 @@ class StreamingPredictor:
     def predict(self, ue_ids: Sequence[str]) -> NDArray[np.float64]:
         """Predicted ABSOLUTE positions (N, horizon, 2) in the frame of the positions given to ``update``."""
         rows = self._rows(list(ue_ids), create=False)
-        if self.is_esn:
-            rel = self.model.predict_from_state(self._x[rows], self._kin.take(rows), self._u[rows])
+        if self.stateful is not None:
+            rel = self.stateful.predict_from_state(self._x[rows], self._kin.take(rows), self._u[rows])
         else:
             b = self._buf[rows]
             rel = self.model.predict(b - b[:, -1:, :])
@@ -115,7 +114,7 @@ class StreamingPredictor:
         order = sorted((i, u) for u, i in self._index.items() if i not in gone)
         self._index = {u: j for j, (_, u) in enumerate(order)}
         self._last, self._count = self._last[keep], self._count[keep]
-        if self.is_esn:
+        if self.stateful is not None:
             self._x, self._u, self._kin = self._x[keep], self._u[keep], self._kin.take(keep)
         else:
             self._buf = self._buf[keep]
