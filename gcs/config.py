@@ -28,7 +28,62 @@ Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
 Percent = Annotated[float, Field(ge=0.0, le=100.0, allow_inf_nan=False)]
 
-CONNECTION_SCHEMES = ("udpin://", "udpout://", "udp://", "tcpin://", "tcpout://", "tcp://", "serial://")
+CONNECTION_SCHEMES = (
+    "udpin://",
+    "udpout://",
+    "udp://",
+    "tcpin://",
+    "tcpout://",
+    "tcp://",
+    "serial://",
+    "serial_flowcontrol://",
+)
+#: Deprecated MAVSDK spellings and what MAVSDK 4 reads them as (udp:// listens, tcp:// connects out).
+_SCHEME_ALIASES = {"udp": "udpin", "tcp": "tcpout"}
+
+
+def parse_connection(url: str) -> tuple[str, str, int | str]:
+    """``(scheme, host or device, port or baud)`` of a MAVSDK connection URL, as MAVSDK 4.1.0 parses it.
+
+    Rules checked against ``Mavsdk.add_any_connection`` itself: UDP/TCP need an
+    IP address (MAVSDK does not resolve names; only the deprecated ``udp://`` and
+    ``tcp://`` may leave it empty) and a port 1..65535; serial needs
+    ``/dev/PATH:BAUD``. Raises ``ValueError`` naming the problem.
+    """
+    import ipaddress
+
+    scheme, sep, rest = url.partition("://")
+    if not sep or f"{scheme}://" not in CONNECTION_SCHEMES:
+        raise ValueError(f"unknown connection URL {url!r}; expected one of {', '.join(CONNECTION_SCHEMES)}")
+    where, colon, tail = rest.rpartition(":")
+    if scheme.startswith("serial"):
+        if not (colon and where and tail.isdigit() and int(tail) > 0):
+            raise ValueError(
+                f"connection {url!r}: a serial URL needs a device and a baud rate, e.g. serial:///dev/ttyUSB0:57600"
+            )
+        return scheme, where, int(tail)
+    if not colon or not tail.isdigit() or not 0 < int(tail) < 65536:
+        raise ValueError(f"connection {url!r}: needs HOST:PORT with a port 1..65535, e.g. {scheme}://127.0.0.1:14540")
+    if where or scheme not in _SCHEME_ALIASES:
+        try:
+            ipaddress.ip_address(where)
+        except ValueError:
+            raise ValueError(
+                f"connection {url!r}: host {where!r} is not an IP address (MAVSDK does not resolve names)"
+            ) from None
+    return _SCHEME_ALIASES.get(scheme, scheme), where or "0.0.0.0", int(tail)
+
+
+def connection_key(url: str) -> str:
+    """The one link a URL means: vehicles whose URLs have the same key share one MAVSDK connection."""
+    scheme, where, port = parse_connection(url)
+    return f"{scheme}://{where}:{port}"
+
+
+def _listens_on(url: str) -> tuple[str, int] | None:
+    """(protocol, local port) a listening URL binds, for the same-port-twice check."""
+    scheme, _where, port = parse_connection(url)
+    return (scheme[:3], int(port)) if scheme in ("udpin", "tcpin") else None
 
 
 class _Strict(BaseModel):
@@ -83,8 +138,7 @@ class Vehicle(_Strict):
     @field_validator("connection")
     @classmethod
     def _known_scheme(cls, v: str) -> str:
-        if not v.startswith(CONNECTION_SCHEMES):
-            raise ValueError(f"unknown connection URL {v!r}; expected one of {', '.join(CONNECTION_SCHEMES)}")
+        parse_connection(v)
         return v
 
 
@@ -226,20 +280,30 @@ class Fleet(_Strict):
     @model_validator(mode="after")
     def _consistent(self) -> Fleet:
         seen_ids: dict[str, int] = {}
-        seen_sys: dict[int, str] = {}
+        seen_sys: dict[tuple[str, int], str] = {}  # system ids are unique per link (connection)
+        listening: dict[tuple[str, int], tuple[str, str]] = {}
         for i, v in enumerate(self.vehicles):
             if v.id in seen_ids:
                 raise ValueError(f"vehicles[{i}].id: duplicate id {v.id!r} (also vehicles[{seen_ids[v.id]}])")
-            if v.system_id in seen_sys:
+            key = connection_key(v.connection)
+            if (key, v.system_id) in seen_sys:
                 raise ValueError(
-                    f"vehicles[{i}].system_id: duplicate system id {v.system_id} (also used by {seen_sys[v.system_id]})"
+                    f"vehicles[{i}].system_id: duplicate system id {v.system_id} on connection {v.connection} "
+                    f"(also used by {seen_sys[(key, v.system_id)]})"
+                )
+            bind = _listens_on(v.connection)
+            if bind is not None and listening.setdefault(bind, (key, v.id))[0] != key:
+                other = listening[bind]
+                raise ValueError(
+                    f"vehicles[{i}].connection: {v.connection} listens on the same port as {other[1]}'s "
+                    f"{other[0]}; give vehicles on one link the same connection string"
                 )
             if v.airframe not in self.airframes:
                 raise ValueError(
                     f"vehicles[{i}].airframe: unknown airframe {v.airframe!r}; defined: {', '.join(sorted(self.airframes))}"
                 )
             seen_ids[v.id] = i
-            seen_sys[v.system_id] = v.id
+            seen_sys[(key, v.system_id)] = v.id
         if self.sample_interval_s > self.sample_window_s:
             raise ValueError(
                 f"sample_interval_s ({self.sample_interval_s}) is longer than sample_window_s ({self.sample_window_s})"

@@ -41,7 +41,27 @@ CASES = {
     "unknown top-level key": (_set(["altitude_ft"], 100), "altitude_ft: unknown key"),
     "unknown nested key": (_set(["placement", "max_pathloss_db"], 90), "placement.max_pathloss_db: unknown key"),
     "duplicate vehicle id": (_set(["vehicles", 1, "id"], "uav1"), "vehicles[1].id: duplicate id 'uav1'"),
-    "duplicate system id": (_set(["vehicles", 2, "system_id"], 1), "vehicles[2].system_id: duplicate system id 1"),
+    "duplicate system id on one connection": (
+        lambda d: (_set(["vehicles", 2, "system_id"], 1)(d), _set(["vehicles", 2, "connection"], _conn(d, 0))(d)),
+        "vehicles[2].system_id: duplicate system id 1 on connection udpin://0.0.0.0:14540 (also used by uav1)",
+    ),
+    "connection port out of range": (
+        _set(["vehicles", 1, "connection"], "udpin://0.0.0.0:99999"),
+        "vehicles[1].connection: connection 'udpin://0.0.0.0:99999': needs HOST:PORT with a port 1..65535",
+    ),
+    "connection host not an address": (
+        _set(["vehicles", 1, "connection"], "udpin://localhost:14541"),
+        "vehicles[1].connection: connection 'udpin://localhost:14541': host 'localhost' is not an IP address",
+    ),
+    "connection serial without baud": (
+        _set(["vehicles", 1, "connection"], "serial:///dev/ttyUSB0"),
+        "vehicles[1].connection: connection 'serial:///dev/ttyUSB0': a serial URL needs a device and a baud rate",
+    ),
+    "unknown connection scheme": (_set(["vehicles", 1, "connection"], "udpx://1.2.3.4:5"), "unknown connection URL"),
+    "one port, two connection strings": (
+        _set(["vehicles", 1, "connection"], "udpin://127.0.0.1:14540"),
+        "vehicles[1].connection: udpin://127.0.0.1:14540 listens on the same port as uav1's udpin://0.0.0.0:14540",
+    ),
     "non-numeric latitude": (_set(["vehicles", 0, "home", "lat"], "north"), "vehicles[0].home.lat"),
     "latitude out of range": (_set(["vehicles", 0, "home", "lat"], 95.0), "vehicles[0].home.lat"),
     "longitude out of range": (_set(["vehicles", 0, "home", "lon"], 181.0), "vehicles[0].home.lon"),
@@ -50,6 +70,23 @@ CASES = {
     "required field missing": (lambda d: d.pop("period_s"), "period_s: required field missing"),
     "home outside the fence": (_set(["vehicles", 0, "home", "lat"], 39.90), "vehicles[0].home"),
 }
+
+
+def _conn(d, i):
+    return d["vehicles"][i]["connection"]
+
+
+def test_vehicles_may_share_a_connection_and_reuse_system_ids_across_links():
+    """Issue 10: one radio/port for several system ids; the same id on two different links is fine."""
+    from gcs.config import connection_key, parse_fleet
+
+    d = copy.deepcopy(BASE)
+    d["vehicles"][1]["connection"] = d["vehicles"][0]["connection"]  # uav1, uav2 on one link
+    d["vehicles"][2]["system_id"] = d["vehicles"][0]["system_id"]  # uav3: same id, its own link
+    f = parse_fleet(d)
+    keys = [connection_key(v.connection) for v in f.vehicles]
+    assert keys[0] == keys[1] != keys[2]
+    assert connection_key("udp://:14550") == "udpin://0.0.0.0:14550"  # MAVSDK's deprecated spelling listens
 
 
 def _write(tmp_path, name, data):

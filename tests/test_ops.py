@@ -48,7 +48,8 @@ def test_unknown_only_id_is_an_input_error(tmp_path, capsys):
 
 def test_bad_fleet_file_same_message_as_gcs_fly(tmp_path, capsys):
     d = loopback_fleet_dict(2)
-    d["vehicles"][1]["system_id"] = 1  # duplicate system id
+    d["vehicles"][1]["system_id"] = 1  # duplicate system id on one connection
+    d["vehicles"][1]["connection"] = d["vehicles"][0]["connection"]
     path = tmp_path / "bad.yaml"
     path.write_text(yaml.safe_dump(d), encoding="utf-8")
     rc_fly, _, err_fly = run(capsys, "fly", "--fleet", str(path), "--dry-run", "--periods", "0")
