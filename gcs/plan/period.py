@@ -37,7 +37,7 @@ from gcs.geo import distance_m, pairwise_distance_m
 from .assign import solve_assignment
 from .cluster import UEClusterer
 from .feasibility import battery_check
-from .placement import DensityAwarePlacement, serve_ues
+from .placement import DensityAwarePlacement, sample_weights, serve_over_time
 from .radio import coverage_radius_m
 
 COSTS = ("distance", "energy")
@@ -168,60 +168,67 @@ def assign_positions(
 
 
 def _clean_ues(ue_latlon: ArrayLike, notes: list[str]) -> NDArray[np.float64]:
+    """(N, 2) or (N, S, 2) degrees -> (N', S, 2) with the UEs that have any bad coordinate dropped (noted)."""
     ue = np.asarray(ue_latlon, dtype=float)
     if ue.size == 0:
-        return np.zeros((0, 2))
-    if ue.ndim != 2 or ue.shape[1] != 2:
-        raise ValueError(f"ue_latlon must be an (N, 2) array of (lat, lon) degrees, got shape {ue.shape}")
-    good = np.all(np.isfinite(ue), axis=1) & (np.abs(ue[:, 0]) <= 90.0) & (np.abs(ue[:, 1]) <= 180.0)
+        return np.zeros((0, 1, 2))
+    if ue.ndim == 2 and ue.shape[1] == 2:
+        ue = ue[:, None, :]
+    if ue.ndim != 3 or ue.shape[2] != 2:
+        raise ValueError(f"ue_latlon must be (N, 2) or (N, S, 2) (lat, lon) degrees, got shape {ue.shape}")
+    good = (np.isfinite(ue).all(axis=2) & (np.abs(ue[..., 0]) <= 90.0) & (np.abs(ue[..., 1]) <= 180.0)).all(axis=1)
     if not good.all():
         notes.append(f"skipped {int((~good).sum())} UE position(s) with non-finite or out-of-range coordinates")
     return ue[good]
 
 
-def plan_period(ue_latlon: np.ndarray, uavs: Sequence[UavState], fleet: Fleet, *, cost: str = "distance") -> Plan:
-    """Plan one period: targets for the (predicted) UE positions and which UAV-BS flies where.
+def merge_equal_samples(
+    traj: NDArray[np.float64], weights: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Samples identical for every UE become one sample with their summed weight.
 
-    ``ue_latlon`` is (N, 2) degrees. Every UAV in ``uavs`` is available; ones
-    left without a target (more UAVs than distinct UE positions, battery) are in
-    ``Plan.unassigned`` with the reason in ``Plan.notes``. Raises
-    :class:`InfeasibleError` only when there is no UAV at all.
+    So a trajectory whose samples all coincide *is* the one-point (mid-period) problem, not an
+    approximation of it.
     """
-    if cost not in COSTS:
-        raise InputError(f"cost: unknown cost {cost!r}; expected one of {', '.join(COSTS)}")
-    if len(uavs) == 0:
-        raise InfeasibleError("no available UAV-BS to plan for")
-    ids = [u.id for u in uavs]
-    if len(set(ids)) != len(ids):
-        raise InputError(f"duplicate UAV ids in the planner input: {ids}")
-    notes: list[str] = []
-    ue = _clean_ues(ue_latlon, notes)
-    airframes = [_airframe(fleet, u.id) for u in uavs]
-    fence = fence_of(fleet.geofence)
-    frame = fence.frame
-    assert frame is not None
-    radius = coverage_radius_m(fleet.altitude_m, fleet.placement)
-    capacity = fleet.placement.capacity_users
+    if traj.shape[1] <= 1:
+        return traj, weights
+    cols, inverse = np.unique(traj.transpose(1, 0, 2).reshape(traj.shape[1], -1), axis=0, return_inverse=True)
+    if len(cols) == traj.shape[1]:
+        return traj, weights
+    merged = np.bincount(np.asarray(inverse).reshape(-1), weights=weights, minlength=len(cols))
+    return cols.reshape(len(cols), traj.shape[0], 2).transpose(1, 0, 2), merged
 
-    if len(ue) == 0:
-        notes.append("no UE positions: nothing to cover, every UAV-BS keeps its current task")
-        return Plan((), (), 0.0, 0.0, 0.0, tuple(ids), tuple(notes))
 
-    # 1-3: cluster and place in local metres.
-    xy = frame.points_xy(ue[:, 0], ue[:, 1])
-    clusterer = UEClusterer(len(uavs), seed=fleet.placement.seed).fit(xy)
-    if clusterer.n_clusters_ < len(uavs):
+@dataclass(frozen=True)
+class _Legs:
+    """Distances, energies and the allowed mask of every UAV -> target pair."""
+
+    dist: NDArray[np.float64]
+    energy: NDArray[np.float64]
+    allowed: NDArray[np.bool_]
+
+
+def _place(
+    xy: NDArray[np.float64], w: NDArray[np.float64], n_uavs: int, fleet: Fleet, radius: float, notes: list[str]
+) -> tuple[NDArray[np.int_], NDArray[np.float64]]:
+    """Steps 2-3: K-means on each UE's time-averaged position (the static centre that minimises the squared
+    distance over the period is the mean of the samples), then one disk per cluster."""
+    clusterer = UEClusterer(n_uavs, seed=fleet.placement.seed).fit((xy * w[None, :, None]).sum(axis=1))
+    if clusterer.n_clusters_ < n_uavs:
         notes.append(
-            f"only {clusterer.n_clusters_} distinct UE position(s) for {len(uavs)} UAV-BSs: {len(uavs) - clusterer.n_clusters_} get no target"
+            f"only {clusterer.n_clusters_} distinct UE position(s) for {n_uavs} UAV-BSs: {n_uavs - clusterer.n_clusters_} get no target"
         )
-    placer = DensityAwarePlacement(radius, capacity, seed=fleet.placement.seed).fit(xy, clusterer.labels_)
+    placer = DensityAwarePlacement(radius, fleet.placement.capacity_users, seed=fleet.placement.seed)
+    placer.fit(xy, clusterer.labels_, w)
     if "approx" in placer.methods_:
         notes.append(
             f"{placer.methods_.count('approx')} cluster(s) too dense for the exact placement; used the approximate one"
         )
-    tgt_ll = frame.points_latlon(placer.centers_)
+    return clusterer.labels_, placer.centers_
 
-    # 4: fence.
+
+def _fence_targets(tgt_ll: NDArray[np.float64], fence: Fence, notes: list[str]) -> NDArray[np.float64]:
+    """Step 4: a target outside the geofence moves to the nearest allowed point (noted)."""
     inside = np.atleast_1d(fence.contains(tgt_ll[:, 0], tgt_ll[:, 1]))
     for j in np.flatnonzero(~inside):
         lat, lon = fence.nearest_allowed(float(tgt_ll[j, 0]), float(tgt_ll[j, 1]))
@@ -230,9 +237,19 @@ def plan_period(ue_latlon: np.ndarray, uavs: Sequence[UavState], fleet: Fleet, *
             f"target {j} at ({tgt_ll[j, 0]:.6f}, {tgt_ll[j, 1]:.6f}) is outside the geofence: moved {moved:.0f} m to ({lat:.6f}, {lon:.6f})"
         )
         tgt_ll[j] = (lat, lon)
-    tgt_xy = frame.points_xy(tgt_ll[:, 0], tgt_ll[:, 1])
+    return tgt_ll
 
-    # 5: battery.
+
+def _legs(
+    uavs: Sequence[UavState],
+    tgt_ll: NDArray[np.float64],
+    airframes: Sequence[Airframe],
+    fleet: Fleet,
+    fence: Fence,
+    notes: list[str],
+) -> _Legs:
+    """Step 5: battery and fence on every leg (noted)."""
+    ids = [u.id for u in uavs]
     cur = np.array([[u.lat, u.lon] for u in uavs])
     home = np.array([[u.home_lat, u.home_lon] for u in uavs])
     dist = pairwise_distance_m(cur[:, 0], cur[:, 1], tgt_ll[:, 0], tgt_ll[:, 1])
@@ -240,7 +257,6 @@ def plan_period(ue_latlon: np.ndarray, uavs: Sequence[UavState], fleet: Fleet, *
     check = battery_check(
         [u.battery_pct for u in uavs], dist, to_home, airframes, fleet.period_s, fleet.battery.reserve_pct
     )
-    energy = _cost_matrix(dist, airframes)
     # Fence on the legs: a straight flight must not cross an exclusion zone or leave a concave fence.
     start = cur.copy()
     for i in np.flatnonzero(~np.atleast_1d(fence.contains(cur[:, 0], cur[:, 1]))):
@@ -254,53 +270,94 @@ def plan_period(ue_latlon: np.ndarray, uavs: Sequence[UavState], fleet: Fleet, *
         notes.append(
             f"{ids[i]}: straight leg to target(s) {', '.join(map(str, bad))} leaves the allowed area (exclusion zone or fence edge)"
         )
-    allowed = check.allowed & path_ok
     for i in np.flatnonzero(~check.allowed.all(axis=1)):
         bad = np.flatnonzero(~check.allowed[i])
         if len(bad) == len(tgt_ll):
+            j = int(bad[np.argmin(check.need_j[i, bad])])
             notes.append(
-                f"{ids[i]}: battery {uavs[i].battery_pct:.0f}% cannot afford any target ({check.reason(i, int(bad[np.argmin(check.need_j[i, bad])]))})"
+                f"{ids[i]}: battery {uavs[i].battery_pct:.0f}% cannot afford any target ({check.reason(i, j)})"
             )
         else:
             notes.append(
                 f"{ids[i]}: battery excludes target(s) {', '.join(map(str, bad))} ({check.reason(i, int(bad[0]))})"
             )
+    allowed = check.allowed & path_ok
+    for i in np.flatnonzero(~allowed.any(axis=1) & check.allowed.any(axis=1)):
+        notes.append(f"{ids[i]}: every target it could afford needs a leg outside the allowed area")
+    return _Legs(dist, _cost_matrix(dist, airframes), allowed)
 
-    # 6: Kuhn-Munkres over the allowed pairs.
-    res = solve_assignment(dist if cost == "distance" else energy, allowed, partial=True)
 
-    # 7: fleet-wide coverage, capacity-capped, by the targets someone actually flies to.
+def plan_period(
+    ue_latlon: ArrayLike,
+    uavs: Sequence[UavState],
+    fleet: Fleet,
+    *,
+    cost: str = "distance",
+    weights: ArrayLike | None = None,
+) -> Plan:
+    """Plan one period: targets for the (predicted) UE positions and which UAV-BS flies where.
+
+    ``ue_latlon`` is (N, 2) degrees, one position per UE (the current positions, or the paper's
+    mid-period prediction), or (N, S, 2): S samples of each UE's (predicted) trajectory over the period,
+    weighted by ``weights`` (S,) (equal by default). With samples, each UAV-BS is placed for the whole
+    period: coverage is the weighted mean over the samples of the UEs served *at once*
+    (capacity-capped at every sample). Samples that coincide for every UE are merged, so all-equal
+    samples plan exactly as one point. Every UAV in ``uavs`` is available; ones left without a target
+    (more UAVs than distinct UE positions, battery) are in ``Plan.unassigned`` with the reason in
+    ``Plan.notes``. Raises :class:`InfeasibleError` only when there is no UAV at all.
+    """
+    if cost not in COSTS:
+        raise InputError(f"cost: unknown cost {cost!r}; expected one of {', '.join(COSTS)}")
+    if len(uavs) == 0:
+        raise InfeasibleError("no available UAV-BS to plan for")
+    ids = [u.id for u in uavs]
+    if len(set(ids)) != len(ids):
+        raise InputError(f"duplicate UAV ids in the planner input: {ids}")
+    notes: list[str] = []
+    ue = _clean_ues(ue_latlon, notes)
+    w = sample_weights(weights, ue.shape[1])
+    airframes = [_airframe(fleet, u.id) for u in uavs]
+    fence = fence_of(fleet.geofence)
+    radius = coverage_radius_m(fleet.altitude_m, fleet.placement)
+    if len(ue) == 0:
+        notes.append("no UE positions: nothing to cover, every UAV-BS keeps its current task")
+        return Plan((), (), 0.0, 0.0, 0.0, tuple(ids), tuple(notes))
+    ue, w = merge_equal_samples(ue, w)
+    xy = fence.local.points_xy(ue[..., 0].ravel(), ue[..., 1].ravel()).reshape(ue.shape)
+    labels, centres = _place(xy, w, len(uavs), fleet, radius, notes)
+    tgt_ll = _fence_targets(fence.local.points_latlon(centres), fence, notes)
+    legs = _legs(uavs, tgt_ll, airframes, fleet, fence, notes)
+    res = solve_assignment(legs.dist if cost == "distance" else legs.energy, legs.allowed, partial=True)
+    # 7: fleet-wide coverage, capacity-capped at every sample, by the targets someone actually flies to.
     flown = np.asarray(res.cols, dtype=int)
-    serving_flown = serve_ues(xy, tgt_xy[flown], radius, capacity)
-    served = np.zeros(len(tgt_ll), dtype=int)
-    np.add.at(served, flown[serving_flown[serving_flown >= 0]], 1)
-    sizes = np.bincount(clusterer.labels_, minlength=len(tgt_ll))
+    tgt_xy = fence.local.points_xy(tgt_ll[:, 0], tgt_ll[:, 1])
+    per_flown, coverage = serve_over_time(xy, tgt_xy[flown], radius, fleet.placement.capacity_users, w)
+    served = np.zeros(len(tgt_ll))
+    served[flown] = per_flown
+    sizes = np.bincount(labels, minlength=len(tgt_ll))
     targets = tuple(
-        Target(float(tgt_ll[j, 0]), float(tgt_ll[j, 1]), radius, int(served[j]), int(sizes[j]))
+        Target(float(tgt_ll[j, 0]), float(tgt_ll[j, 1]), radius, int(round(served[j])), int(sizes[j]))
         for j in range(len(tgt_ll))
     )
-    coverage = float(np.count_nonzero(serving_flown >= 0) / len(ue))
     pairs = tuple(
         sorted(
-            (Pair(ids[i], int(j), float(dist[i, j]), float(energy[i, j])) for i, j in zip(res.rows, res.cols)),
+            (
+                Pair(ids[i], int(j), float(legs.dist[i, j]), float(legs.energy[i, j]))
+                for i, j in zip(res.rows, res.cols)
+            ),
             key=lambda p: ids.index(p.uav),
         )
     )
-    unassigned = tuple(ids[i] for i in res.unmatched_rows)
     empty = [int(j) for j in res.unmatched_cols]
     if empty:
         notes.append(f"target(s) {', '.join(map(str, empty))} have no UAV-BS able to take them (they serve no UE)")
-    for i in res.unmatched_rows:
-        if allowed[i].any():
-            notes.append(f"{ids[i]}: no target left for it")
-        elif check.allowed[i].any():
-            notes.append(f"{ids[i]}: every target it could afford needs a leg outside the allowed area")
+    notes += [f"{ids[i]}: no target left for it" for i in res.unmatched_rows if legs.allowed[i].any()]
     return Plan(
         targets=targets,
         pairs=pairs,
         coverage_ratio=coverage,
         total_distance_m=float(sum(p.distance_m for p in pairs)),
         total_energy_j=float(sum(p.energy_j for p in pairs)),
-        unassigned=unassigned,
+        unassigned=tuple(ids[i] for i in res.unmatched_rows),
         notes=tuple(notes),
     )

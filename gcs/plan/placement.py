@@ -210,15 +210,23 @@ class DensityAwarePlacement:
         self.seed = seed
         self.cap_search = cap_search
 
-    def fit(self, xy_m: ArrayLike, labels: ArrayLike) -> DensityAwarePlacement:
+    def fit(self, xy_m: ArrayLike, labels: ArrayLike, weights: ArrayLike | None = None) -> DensityAwarePlacement:
+        """Place one disk per cluster of ``labels``.
+
+        ``xy_m`` is (N, 2), one point per UE, or (N, S, 2): S samples of each UE's trajectory over the
+        period with ``weights`` (S,) (default equal). With S > 1 each disk maximises the weighted mean over
+        the samples of the UEs it serves *at once* (capacity-capped per sample,
+        :func:`max_coverage_disk_over_time`); S = 1 is exactly the one-point placement.
+        """
         if self.method not in ("exact", "approx", "centroid"):
             raise ValueError(f"unknown placement method {self.method!r}")
         if self.capacity < 1:
             raise ValueError(f"capacity must be >= 1, got {self.capacity}")
-        xy = np.asarray(xy_m, dtype=float).reshape(-1, 2)
+        traj = _trajectories(xy_m)
+        w = sample_weights(weights, traj.shape[1])
         lab = np.asarray(labels, dtype=int).reshape(-1)
-        if len(lab) != len(xy):
-            raise ValueError(f"{len(xy)} UE positions but {len(lab)} labels")
+        if len(lab) != len(traj):
+            raise ValueError(f"{len(traj)} UE positions but {len(lab)} labels")
         k = int(lab.max()) + 1 if len(lab) else 0
         order = np.argsort(lab, kind="stable")
         bounds = np.searchsorted(lab[order], np.arange(k + 1))
@@ -226,9 +234,17 @@ class DensityAwarePlacement:
         covered = np.zeros(k, dtype=int)
         methods: list[str] = []
         for c in range(k):  # one iteration per UAV-BS, not per UE
-            pts = xy[order[bounds[c] : bounds[c + 1]]]
-            if len(pts) == 0:
+            members = traj[order[bounds[c] : bounds[c + 1]]]
+            if len(members) == 0:
                 raise ValueError(f"cluster {c} is empty; labels must be 0..K-1 with no gaps")
+            if members.shape[1] > 1:
+                centre, value = max_coverage_disk_over_time(
+                    members, w, self.radius_m, self.capacity, method=self.method, seed=self.seed
+                )
+                centers[c], covered[c] = centre, int(round(value))
+                methods.append(self.method)
+                continue
+            pts = members[:, 0]
             method = self.method
             if method == "exact" and self.cap_search:
                 # Capacity certificate: a disk holding `capacity` UEs is optimal for the capped
@@ -261,6 +277,93 @@ class DensityAwarePlacement:
         return self
 
 
+def _trajectories(xy_m: ArrayLike) -> NDArray[np.float64]:
+    """(N, 2) or (N, S, 2) -> (N, S, 2)."""
+    a = np.asarray(xy_m, dtype=float)
+    if a.ndim == 3 and a.shape[2] == 2:
+        return a
+    return a.reshape(-1, 1, 2)
+
+
+def sample_weights(weights: ArrayLike | None, n_samples: int) -> NDArray[np.float64]:
+    """Weights of the samples of a period, normalised to sum 1 (equal by default)."""
+    if weights is None:
+        return np.full(n_samples, 1.0 / n_samples)
+    w = np.asarray(weights, dtype=float).reshape(-1)
+    if w.shape != (n_samples,) or not np.all(np.isfinite(w)) or (w < 0).any() or w.sum() <= 0:
+        raise ValueError(f"weights must be {n_samples} finite non-negative numbers with a positive sum, got {w}")
+    return w / w.sum()
+
+
+def served_over_time(
+    traj_m: ArrayLike, centres_m: ArrayLike, radius_m: float, capacity: int, weights: ArrayLike | None = None
+) -> NDArray[np.float64]:
+    """Weighted mean over the samples of ``min(capacity, UEs inside)`` for each candidate centre (C,).
+
+    ``traj_m`` (n, S, 2), ``centres_m`` (C, 2): one vectorised distance array (C, n, S), no loop.
+    """
+    traj = _trajectories(traj_m)
+    c = np.asarray(centres_m, dtype=float).reshape(-1, 2)
+    w = sample_weights(weights, traj.shape[1])
+    d = np.hypot(traj[None, :, :, 0] - c[:, None, None, 0], traj[None, :, :, 1] - c[:, None, None, 1])
+    counts = np.count_nonzero(d <= radius_m * (1.0 + RADIUS_RTOL), axis=1)  # (C, S)
+    out: NDArray[np.float64] = np.minimum(counts, capacity) @ w
+    return out
+
+
+def max_coverage_disk_over_time(
+    traj_m: ArrayLike,
+    weights: ArrayLike | None,
+    radius_m: float,
+    capacity: int,
+    method: str = "exact",
+    seed: int = 0,
+) -> tuple[NDArray[np.float64], float]:
+    """One static disk for UEs that move during the period: centre and its weighted mean capped count.
+
+    The objective is ``sum_s w_s min(capacity, #{i : |x_is - c| <= r})``: at every sample of the period the
+    UAV-BS serves at most ``capacity`` users at once. Candidates, each scored exactly on that objective:
+
+    * the disk holding the most trajectory samples of all UEs pooled (the exact sweep, no cap): the
+      optimum whenever the capacity does not bind at any sample;
+    * each sample's own best disk (exact, capacity-capped): optimal if the crowd stood still then;
+    * the centroid of the time-averaged positions;
+
+    then the best is re-centred on the samples it covers if that scores no less. With S = 1 this is
+    the one-point placement. ``method="approx"`` / ``"centroid"`` use those placements for the candidates.
+    """
+    traj = _trajectories(traj_m)
+    w = sample_weights(weights, traj.shape[1])
+    n, S, _ = traj.shape
+    mean_xy = (traj * w[None, :, None]).sum(axis=1)
+    cands = [mean_xy.mean(axis=0)]
+    if method != "centroid":
+        pooled = traj.reshape(-1, 2)
+        disk = max_coverage_disk_approx if method == "approx" else max_coverage_disk_exact
+        if method == "exact" and close_pair_count(pooled, radius_m) > 2_000_000:
+            disk = max_coverage_disk_approx
+        cands.append(disk(pooled, radius_m)[0])
+        for s in range(S):  # one per sample time, not per UE
+            pts = traj[:, s]
+            if disk is max_coverage_disk_exact:
+                cands.append(max_coverage_disk_exact(pts, radius_m, capacity)[0])
+            else:
+                cands.append(max_coverage_disk_approx(pts, radius_m, seed=seed)[0])
+    C = np.vstack(cands)
+    score = served_over_time(traj, C, radius_m, capacity, w)
+    best = int(np.argmax(score))
+    centre, value = C[best], float(score[best])
+    d = np.hypot(traj[:, :, 0] - centre[0], traj[:, :, 1] - centre[1])
+    inside = d <= radius_m * (1.0 + RADIUS_RTOL)
+    if inside.any():
+        wi = np.broadcast_to(w[None, :], inside.shape)[inside]
+        mean = (traj[inside] * wi[:, None]).sum(axis=0) / wi.sum()
+        mean_value = float(served_over_time(traj, mean, radius_m, capacity, w)[0])
+        if mean_value >= value:
+            return mean, mean_value
+    return centre.copy(), value
+
+
 def serve_ues(ue_xy_m: ArrayLike, centers_xy_m: ArrayLike, radius_m: float, capacity: int) -> NDArray[np.int_]:
     """Which UAV-BS serves each UE (-1: none), maximising the UEs served fleet-wide.
 
@@ -291,3 +394,25 @@ def serve_ues(ue_xy_m: ArrayLike, centers_xy_m: ArrayLike, radius_m: float, capa
     sel = (flow.data > 0) & (flow.row >= 1) & (flow.row <= k) & (flow.col > k) & (flow.col < sink)
     serving[flow.col[sel] - 1 - k] = flow.row[sel] - 1
     return serving
+
+
+def serve_over_time(
+    traj_m: ArrayLike, centers_xy_m: ArrayLike, radius_m: float, capacity: int, weights: ArrayLike | None = None
+) -> tuple[NDArray[np.float64], float]:
+    """Fleet-wide service over a period: at each sample the max-flow matching of :func:`serve_ues`.
+
+    Returns the weighted mean number of UEs each centre serves (K,) and the weighted mean fraction of
+    UEs served. ``traj_m`` (N, S, 2) or (N, 2) (one sample: exactly :func:`serve_ues`).
+    """
+    traj = _trajectories(traj_m)
+    ctr = np.asarray(centers_xy_m, dtype=float).reshape(-1, 2)
+    w = sample_weights(weights, traj.shape[1])
+    per_centre = np.zeros(len(ctr))
+    fraction = 0.0
+    if len(traj) == 0:
+        return per_centre, 0.0
+    for s in range(traj.shape[1]):  # one max-flow per sample time
+        serving = serve_ues(traj[:, s], ctr, radius_m, capacity)
+        per_centre += w[s] * np.bincount(serving[serving >= 0], minlength=len(ctr))
+        fraction += w[s] * np.count_nonzero(serving >= 0) / len(traj)
+    return per_centre, float(fraction)
