@@ -223,6 +223,14 @@ class Prediction(_Strict):
     history_s: Positive = 900.0  # paper: 15 min of history ...
     horizon_s: Positive = 300.0  # ... -> the next 5 min
     step_s: Positive = 3.0  # at 3 s steps
+    # whole_period: place for each UE's predicted trajectory over the period (samples_per_period points);
+    # midpoint: the paper's one predicted point per UE at T/2 (for the reproduction)
+    planner: Literal["whole_period", "midpoint"] = "whole_period"
+    samples_per_period: Annotated[int, Field(ge=1, le=100)] = 10
+    # guard: score each predictor's own past forecasts online and shrink them toward the current positions
+    # (down to reactive) where they do not beat "last position"; false plans on the raw forecast
+    guard: bool = True
+    max_ue_speed_m_s: Positive = 60.0  # no forecast moves a UE faster than this (long-lead extrapolation bound)
 
 
 class Feed(_Strict):
