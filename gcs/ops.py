@@ -1,7 +1,8 @@
 """Field-trial operations on a fleet: preflight checks, status, and hold / RTL / land / takeoff / fence.
 
-Built on :class:`gcs.fly.vehicle.UavLink` (one MAVSDK instance and thread pool
-per vehicle, every call bounded) and :func:`gcs.fly.fleet.each` (all vehicles at
+Built on :class:`gcs.fly.vehicle.UavLink` (vehicles that share a connection share
+one MAVSDK instance; every command goes through ``UavLink.send_command``, every
+call bounded) and :func:`gcs.fly.fleet.each` (all vehicles at
 once, each with its own timeout), so one vehicle that does not answer costs the
 others nothing: its row says ``TIMEOUT`` (or why it failed) and the rest are done.
 
@@ -18,7 +19,6 @@ file's inclusion polygon and exclusion zones (:func:`gcs.fly.vehicle.fence_misma
 from __future__ import annotations
 
 import asyncio
-import json
 import math
 import time
 from collections.abc import Awaitable, Callable
@@ -27,9 +27,8 @@ from typing import Any
 
 from .config import Fleet, Vehicle
 from .errors import InputError
-from .fly import dialect
 from .fly.fleet import each
-from .fly.vehicle import CommandResult, UavLink, VehicleError, WedgedError, fence_mismatch
+from .fly.vehicle import CommandResult, UavLink, VehicleError, failed, fence_mismatch, fence_polygons, open_links
 from .geo import distance_m
 
 #: A vehicle whose reported home is further than this from the fleet file's home fails preflight:
@@ -133,7 +132,7 @@ class Session:
 async def open_session(fleet: Fleet, vehicles: list[Vehicle], connect_timeout_s: float | None = None) -> Session:
     """Connect every chosen vehicle at once on its own MAVSDK instance (bounded by ``connect_timeout_s``)."""
     timeout = fleet.timeouts.connect_s if connect_timeout_s is None else connect_timeout_s
-    links = {v.id: UavLink(v, fleet) for v in vehicles}
+    links = open_links(vehicles, fleet)
 
     async def one(link: UavLink) -> str | None:
         try:
@@ -153,18 +152,6 @@ async def open_session(fleet: Fleet, vehicles: list[Vehicle], connect_timeout_s:
 
 
 # ---------------------------------------------------------------------------- preflight
-def configured_polygons(fleet: Fleet) -> list[Any]:
-    """The fleet's geofence as MAVSDK polygons (inclusion first), open rings as the autopilot stores them."""
-    from mavsdk.plugins.geofence import FenceType, Point, Polygon
-
-    def poly(ring: list, kind: Any) -> Any:
-        pts = list(ring[:-1]) if len(ring) > 1 and tuple(ring[0]) == tuple(ring[-1]) else list(ring)
-        return Polygon([Point(float(a), float(b)) for a, b in pts], kind)
-
-    gf = fleet.geofence
-    return [poly(gf.inclusion, FenceType.INCLUSION)] + [poly(z, FenceType.EXCLUSION) for z in gf.exclusions]
-
-
 def _connect_failure(vid: str, why: str) -> VehicleCheck:
     """Rows for a vehicle that never got past ``connect``: which check failed is in the error text."""
     rep = VehicleCheck(vid)
@@ -185,19 +172,16 @@ def _connect_failure(vid: str, why: str) -> VehicleCheck:
 
 async def fence_on_board(link: UavLink, fleet: Fleet, timeout_s: float | None = None) -> Check:
     """Download the vehicle's fence and compare it with the fleet file's."""
+    t0 = time.monotonic()
     try:
-        got = await link.call("geofence", "download_geofence", timeout_s=timeout_s)
-    except TimeoutError:
-        return Check("fence", False, "TIMEOUT reading the fence back")
-    except WedgedError as err:
-        return Check("fence", False, f"WEDGED: {err}")
-    except Exception as err:  # GeofenceError: the result enum says why
-        res = getattr(getattr(err, "result", None), "name", type(err).__name__)
-        return Check("fence", False, f"cannot read the fence back: {res}")
+        got = await link.download_fence(timeout_s)
+    except Exception as err:  # GeofenceError, TimeoutError, WedgedError: the one translation says why
+        r = failed(link.id, "fence", err, t0)
+        return Check("fence", False, f"cannot read the fence back: {r.result}" + (f" ({r.detail})" if r.detail else ""))
     polys = list(getattr(got, "polygons", []) or [])
     if not polys:
         return Check("fence", False, "no fence on board: run `gcs ops fence`")
-    problem = fence_mismatch(configured_polygons(fleet), polys)
+    problem = fence_mismatch(fence_polygons(fleet), polys)
     if problem:
         return Check("fence", False, f"fence on board differs from the fleet file: {problem}")
     return Check("fence", True, f"{len(polys)} polygon(s) on board equal the fleet file")
@@ -226,18 +210,18 @@ async def preflight_vehicle(link: UavLink, fleet: Fleet, wait_s: float = 8.0) ->
             "global position and home ok" if tel.health_ok else "global position or home position not ok",
         )
     )
-    try:
-        gps = await link.call("telemetry", "gps_info")
-        fix, sats = int(gps.fix_type), int(gps.num_satellites)
-        fix_name = getattr(gps.fix_type, "name", str(fix))
+    if math.isfinite(tel.gps_at):
+        fix, sats = tel.gps_fix, tel.gps_satellites
         ok = fix >= 3 and sats >= MIN_SATELLITES
         rep.checks.append(
             Check(
-                "gps", ok, f"{fix_name}, {sats} satellites" + ("" if ok else f" (need 3D fix and >= {MIN_SATELLITES})")
+                "gps",
+                ok,
+                f"{tel.gps_fix_name}, {sats} satellites" + ("" if ok else f" (need 3D fix and >= {MIN_SATELLITES})"),
             )
         )
-    except Exception as err:
-        rep.checks.append(Check("gps", False, f"no GPS info: {type(err).__name__}"))
+    else:
+        rep.checks.append(Check("gps", False, "no GPS_RAW_INT report"))
     if math.isfinite(tel.home_lat):
         off = float(distance_m(tel.home_lat, tel.home_lon, link.cfg.home.lat, link.cfg.home.lon))
         inside = bool(fleet.geofence.fence().contains(tel.home_lat, tel.home_lon))
@@ -308,78 +292,6 @@ async def preflight(session: Session, wait_s: float = 8.0, timeout_s: float | No
 
 
 # ---------------------------------------------------------------------------- actions
-async def send_command(
-    link: UavLink, name: str, cmd: dialect.MavCommand, timeout_s: float | None = None
-) -> CommandResult:
-    """One :class:`gcs.fly.dialect.MavCommand` through MavlinkDirect; ok iff the COMMAND_ACK says ACCEPTED."""
-    from mavsdk.plugins.mavlink_direct import MavlinkMessage
-
-    from .fly.vehicle import MAV_RESULT_NAMES
-
-    p = cmd.params
-    if cmd.frame is None:
-        fields = {
-            "target_system": link.system_id,
-            "target_component": 1,
-            "command": cmd.command,
-            "confirmation": 0,
-            **{f"param{i + 1}": (0.0 if isinstance(v, float) and math.isnan(v) else float(v)) for i, v in enumerate(p)},
-        }
-        msg_name = "COMMAND_LONG"
-    else:
-        fields = {
-            "target_system": link.system_id,
-            "target_component": 1,
-            "frame": cmd.frame,
-            "command": cmd.command,
-            "current": 0,
-            "autocontinue": 0,
-            "param1": float(p[0]),
-            "param2": float(p[1]),
-            "param3": float(p[2]),
-            "param4": float(p[3]),
-            "x": int(p[4]),
-            "y": int(p[5]),
-            "z": float(p[6]),
-        }
-        msg_name = "COMMAND_INT"
-    # JSON has no NaN: "keep current" parameters travel as 0, which both stacks read as "no change" here.
-    msg = MavlinkMessage(
-        message_name=msg_name, target_system_id=link.system_id, target_component_id=1, fields_json=json.dumps(fields)
-    )
-    t0 = time.monotonic()
-    try:
-        ack = await link.call("direct", "send_command", msg, timeout_s=timeout_s)
-    except KeyError:
-        return CommandResult(link.id, name, False, "NOT_CONNECTED", 0.0)
-    except TimeoutError:
-        return CommandResult(link.id, name, False, "TIMEOUT", time.monotonic() - t0, detail="no COMMAND_ACK")
-    except WedgedError as err:
-        return CommandResult(link.id, name, False, "WEDGED", time.monotonic() - t0, detail=str(err))
-    except Exception as err:
-        res = getattr(getattr(err, "result", None), "name", type(err).__name__)
-        return CommandResult(link.id, name, False, f"NO_ACK_{res}", time.monotonic() - t0, detail=str(err)[:200])
-    try:
-        code = int(json.loads(ack.fields_json).get("result"))
-    except (ValueError, TypeError, json.JSONDecodeError):
-        return CommandResult(link.id, name, False, "BAD_ACK", time.monotonic() - t0)
-    return CommandResult(
-        link.id,
-        name,
-        code == 0,
-        MAV_RESULT_NAMES.get(code, f"MAV_RESULT_{code}"),
-        time.monotonic() - t0,
-        mav_result=code,
-    )
-
-
-async def do_hold(link: UavLink) -> CommandResult:
-    """Hold position: PX4 AUTO.LOITER through MAVSDK; ArduCopter GUIDED at the current position (see dialect)."""
-    if dialect.needs_own_command(link.autopilot, "hold"):
-        return await send_command(link, "hold", dialect.action_command(link.autopilot, "hold"))
-    return await link.hold()
-
-
 async def do_takeoff(link: UavLink, fleet: Fleet, wait_s: float = 8.0) -> CommandResult:
     """Preflight, then takeoff altitude, arm, take off; the result is the takeoff ACK (or the first failure)."""
     rep = await preflight_vehicle(link, fleet, wait_s)
@@ -402,9 +314,9 @@ async def act(session: Session, action: str, wait_s: float = 8.0, timeout_s: flo
     fleet = session.fleet
     cmd_s = fleet.timeouts.command_s
     fns: dict[str, Callable[[UavLink], Awaitable[Any]]] = {
-        "hold": do_hold,
-        "rtl": lambda l: l.rtl(),
-        "land": lambda l: l.land(),
+        "hold": lambda l: l.action("hold"),
+        "rtl": lambda l: l.action("rtl"),
+        "land": lambda l: l.action("land"),
         "takeoff": lambda l: do_takeoff(l, fleet, wait_s),
         "fence": lambda l: l.upload_fence(),
     }

@@ -125,6 +125,9 @@ class VehicleConfig:
     component_id: int = 1
     log_commands: bool = False
     rates: str = "normal"  # PX4 mavlink mode whose default stream rates to use: normal | onboard
+    #: HEARTBEAT autopilot field. Only the identity changes (MAVSDK then talks ArduPilot to it); the
+    #: behaviour stays PX4's, so tests can check what the ground side *sends* to an ArduPilot vehicle.
+    autopilot: int = mavlink.MAV_AUTOPILOT_PX4
 
 
 @dataclass
@@ -286,7 +289,7 @@ class SimVehicle:
             if self.failsafe:
                 state = mavlink.MAV_STATE_CRITICAL
             return mav.heartbeat_encode(
-                mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base, self.custom_mode, state, 3
+                mavlink.MAV_TYPE_QUADROTOR, self.cfg.autopilot, base, self.custom_mode, state, 3
             )
         if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
             health = SENSORS

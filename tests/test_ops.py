@@ -143,7 +143,7 @@ def test_actions_reach_only_the_chosen_vehicles(faulty, capsys):
     rc, out, _ = run(capsys, "ops", "takeoff", "--fleet", str(path), "--only", "uav1,uav2", "--yes", "--json")
     rows = {r["id"]: r for r in json.loads(out)["vehicles"]}
     assert rc == 1  # uav2 refused by preflight
-    assert rows["uav1"]["ok"] and rows["uav1"]["result"] == "SUCCESS"
+    assert rows["uav1"]["ok"] and rows["uav1"]["result"] == "ACCEPTED"
     assert rows["uav2"]["result"] == "PREFLIGHT_FAIL" and "battery" in rows["uav2"]["detail"]
     assert MAV_CMD_ARM in moving_commands(sim, 1) and MAV_CMD_TAKEOFF in moving_commands(sim, 1)
     assert moving_commands(sim, 2) == [] and moving_commands(sim, 3) == []  # never armed, never touched
@@ -167,7 +167,7 @@ def test_actions_reach_only_the_chosen_vehicles(faulty, capsys):
     assert sim.do(lambda s: s.vehicle(1).nav.name) == "HOLD"
 
     rc, out, _ = run(capsys, "ops", "rtl", "--fleet", str(path), "--only", "uav1", "--yes", "--json")
-    assert rc == 0 and json.loads(out)["vehicles"][0]["result"] == "SUCCESS"
+    assert rc == 0 and json.loads(out)["vehicles"][0]["result"] == "ACCEPTED"
     assert sim.do(lambda s: s.vehicle(1).nav.name) == "RTL"
 
     rc, out, _ = run(capsys, "ops", "land", "--fleet", str(path), "--only", "uav1", "--yes")
@@ -211,8 +211,8 @@ def test_dialect_command_path_over_real_mavlink(tmp_path):
             s = await ops.open_session(fleet, list(fleet.vehicles))
             try:
                 link = s.links["uav1"]
-                rtl = await ops.send_command(link, "rtl", dialect.action_command("px4", "rtl"))
-                bad = await ops.send_command(link, "mode", dialect.MavCommand(176, (1.0, 4.0, 99.0, 0, 0, 0, 0)))
+                rtl = await link.send_command("rtl", dialect.action_command("px4", "rtl"))
+                bad = await link.send_command("mode", dialect.MavCommand(176, (1.0, 4.0, 99.0, 0, 0, 0, 0)))
                 return rtl, bad
             finally:
                 await s.close()

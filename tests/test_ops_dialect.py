@@ -61,7 +61,6 @@ def test_hold_on_ardupilot_is_guided_set_mode():
     c = dialect.action_command("ardupilot", "hold")
     assert c.command == apm.MAV_CMD_DO_SET_MODE and c.frame is None
     assert c.params[0] == apm.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and c.params[1] == apm.COPTER_MODE_GUIDED
-    assert dialect.needs_own_command("ardupilot", "hold") and not dialect.needs_own_command("px4", "hold")
     p = dialect.action_command("px4", "hold")
     assert (p.params[1], p.params[2]) == (mavutil.PX4_CUSTOM_MAIN_MODE_AUTO, mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LOITER)
     r = dialect.action_command("ardupilot", "rtl")

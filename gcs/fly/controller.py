@@ -44,7 +44,7 @@ from .fleet import each
 from .log import FlightLog
 from .predict import predict_window, prepare_model, step_ratio
 from .safety import MAX_REFUSALS, Role, battery_gate, battery_low, fence_gate, may_rejoin
-from .vehicle import CommandResult, UavLink, VehicleError
+from .vehicle import CommandResult, UavLink, VehicleError, open_links
 
 
 @dataclass
@@ -133,9 +133,9 @@ class LiveFleet:
 
     live = True
 
-    def __init__(self, fleet: Fleet, log: FlightLog, threads_per_vehicle: int = 3) -> None:
+    def __init__(self, fleet: Fleet, log: FlightLog, threads_per_link: int | None = None) -> None:
         self.fleet, self.log = fleet, log
-        self.links = {v.id: UavLink(v, fleet, threads=threads_per_vehicle) for v in fleet.vehicles}
+        self.links = open_links(fleet.vehicles, fleet, threads_per_link)  # vehicles on one URL share a link
         self.role = {v.id: Role.GROUNDED for v in fleet.vehicles}
         self.fence = fleet.geofence.fence()
         self.goal: dict[str, tuple[int, float, float]] = {}

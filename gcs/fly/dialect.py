@@ -1,11 +1,11 @@
 """Where PX4 and ArduPilot (ArduCopter) differ, as plain data and pure functions.
 
-The vehicle layer talks MAVLink through MAVSDK to either flight stack. Most of
-the difference is already absorbed by MAVSDK 4.x (``ActionImpl`` switches
-ArduPilot to GUIDED before NAV_TAKEOFF and sends the altitude in param7; its
-``Hold`` is ArduCopter LOITER), but not all of it, and a field crew needs to
-know what the autopilot will actually do. This module is the one place that
-says it, so ``gcs ops``, ``docs/ops.md`` and the tests read the same table.
+The vehicle layer talks MAVLink through MAVSDK to either flight stack, but it
+does not let MAVSDK's ``Action`` plugin choose modes (its ``hold`` sends ArduCopter
+BRAKE, observed with MAVSDK 4.1.0): every command ``gcs fly`` and ``gcs ops`` send
+is built here, as a :class:`MavCommand`, and sent by ``UavLink.send_command``.
+This module is the one place that says what each stack gets, so ``gcs ops``,
+``gcs fly``, ``docs/ops.md`` and the tests read the same table.
 
 Sources (checked, not guessed; see ``docs/ops.md`` for the list):
 
@@ -34,46 +34,28 @@ Sources (checked, not guessed; see ``docs/ops.md`` for the list):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any
 
-Autopilot = Literal["px4", "ardupilot"]
-Action = Literal["hold", "rtl", "land"]
+from ..mavlink import (
+    COPTER_MODES,
+    FORCE_DISARM_MAGIC,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_REPOSITION,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_DO_REPOSITION_FLAGS_CHANGE_MODE,
+    MAV_FRAME_GLOBAL_INT,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_RESULT_NAMES,
+    PX4_AUTO_SUB,
+    PX4_MAIN,
+    result_name,
+)
 
-MAV_CMD_NAV_LAND = 21
-MAV_CMD_NAV_TAKEOFF = 22
-MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_DO_REPOSITION = 192
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-MAV_DO_REPOSITION_FLAGS_CHANGE_MODE = 1
-
-# PX4 (px4_custom_mode.h)
-PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
-PX4_AUTO_SUB = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6}
-
-# ArduCopter (ArduCopter/mode.h, Mode::Number)
-COPTER_MODES = {
-    "STABILIZE": 0,
-    "ACRO": 1,
-    "ALT_HOLD": 2,
-    "AUTO": 3,
-    "GUIDED": 4,
-    "LOITER": 5,
-    "RTL": 6,
-    "CIRCLE": 7,
-    "LAND": 9,
-    "DRIFT": 11,
-    "SPORT": 13,
-    "FLIP": 14,
-    "AUTOTUNE": 15,
-    "POSHOLD": 16,
-    "BRAKE": 17,
-    "THROW": 18,
-    "AVOID_ADSB": 19,
-    "GUIDED_NOGPS": 20,
-    "SMART_RTL": 21,
-}
+__all__ = ["COPTER_MODES", "MAV_RESULT_NAMES", "PX4_AUTO_SUB", "PX4_MAIN", "MavCommand", "result_name"]
 
 
 def px4_custom_mode(main: str, sub: str | None = None) -> int:
@@ -115,6 +97,27 @@ class MavCommand:
     frame: int | None = None
     note: str = ""
 
+    def message(self, target_system: int, target_component: int = 1) -> tuple[str, dict[str, Any]]:
+        """(message name, fields) of the COMMAND_LONG / COMMAND_INT that carries this command.
+
+        NaN ("unset") parameters become ``None``: MAVSDK's MavlinkDirect JSON
+        reads ``null`` as NaN. In COMMAND_INT, x/y are the 1e7 integers.
+        """
+        p = [None if isinstance(v, float) and math.isnan(v) else v for v in self.params]
+        head = {"target_system": target_system, "target_component": target_component, "command": self.command}
+        if self.frame is None:
+            return "COMMAND_LONG", {**head, "confirmation": 0, **{f"param{i + 1}": p[i] for i in range(7)}}
+        return "COMMAND_INT", {
+            **head,
+            "frame": self.frame,
+            "current": 0,
+            "autocontinue": 0,
+            **{f"param{i + 1}": p[i] for i in range(4)},
+            "x": int(self.params[4]),
+            "y": int(self.params[5]),
+            "z": p[6],
+        }
+
 
 def set_mode_command(autopilot: str, mode: str) -> MavCommand:
     """MAV_CMD_DO_SET_MODE for a named mode: PX4 ``AUTO.LOITER`` / ``POSCTL``, ArduCopter ``GUIDED``."""
@@ -143,47 +146,56 @@ ACTION_MODES: dict[str, dict[str, str]] = {
         "goto": "AUTO.LOITER",
     },
     # ArduCopter: hold is GUIDED at the current position (entering GUIDED brakes to the stopping point and
-    # holds there without any RC input); LOITER -- MAVSDK's choice for Action.hold -- takes pilot stick input.
+    # holds there without any RC input). MAVSDK 4.1.0's Action.hold sends BRAKE (17) instead, which ends in a
+    # mode no reposition can leave without a mode change; GUIDED takes the next DO_REPOSITION as it is.
     "ardupilot": {"hold": "GUIDED", "rtl": "RTL", "land": "LAND", "takeoff": "GUIDED", "goto": "GUIDED"},
 }
 
 
+NAN = math.nan
+
+
 def action_command(autopilot: str, action: str) -> MavCommand:
-    """The command that carries out hold / rtl / land on this stack (what ``gcs ops`` sends for ArduPilot)."""
+    """The one command that carries out hold / rtl / land on this stack (``gcs fly`` and ``gcs ops`` alike)."""
     if action == "land":
-        # Both stacks take NAV_LAND (ArduCopter switches to LAND; PX4 to AUTO.LAND). NaN yaw = keep.
-        return MavCommand(
-            MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, float("nan"), float("nan"), float("nan"), float("nan")), note="NAV_LAND"
-        )
-    if action == "rtl":
-        return set_mode_command(autopilot, ACTION_MODES[autopilot]["rtl"])
-    if action == "hold":
-        return set_mode_command(autopilot, ACTION_MODES[autopilot]["hold"])
+        # Both stacks take NAV_LAND (ArduCopter switches to LAND; PX4 to AUTO.LAND). NaN = keep / current.
+        return MavCommand(MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, NAN, NAN, NAN, NAN), note="NAV_LAND")
+    if action in ("rtl", "hold"):
+        return set_mode_command(_stack(autopilot), ACTION_MODES[_stack(autopilot)][action])
     raise ValueError(f"unknown action {action!r}; expected hold, rtl or land")
+
+
+def arm_command(arm: bool = True, force: bool = False) -> MavCommand:
+    """COMPONENT_ARM_DISARM (the same on both stacks); ``force`` is the in-flight disarm magic number."""
+    return MavCommand(
+        MAV_CMD_COMPONENT_ARM_DISARM,
+        (1.0 if arm else 0.0, float(FORCE_DISARM_MAGIC) if force else 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        note="arm" if arm else "disarm",
+    )
 
 
 def takeoff_sequence(autopilot: str, rel_alt_m: float, home_amsl_m: float) -> list[MavCommand]:
     """Commands of a takeoff after arming: ArduCopter needs GUIDED and an explicit altitude, PX4 neither.
 
-    PX4 NAV_TAKEOFF param7 is AMSL (NaN: ``MIS_TAKEOFF_ALT`` above home, which
-    MAVSDK sets via ``set_takeoff_altitude``); ArduCopter NAV_TAKEOFF param7 is
-    the altitude *above home* and is refused outside GUIDED (and with 0).
+    PX4 NAV_TAKEOFF param7 is AMSL (NaN would mean ``MIS_TAKEOFF_ALT`` above home;
+    we always give the fleet altitude); ArduCopter NAV_TAKEOFF param7 is the
+    altitude *above home* and is refused outside GUIDED (and with 0).
     """
     if not rel_alt_m > 0:
         raise ValueError(f"takeoff altitude must be positive, got {rel_alt_m}")
-    if autopilot == "ardupilot":
+    if _stack(autopilot) == "ardupilot":
         return [
-            set_mode_command("ardupilot", "GUIDED"),
+            set_mode_command("ardupilot", ACTION_MODES["ardupilot"]["takeoff"]),
             MavCommand(
                 MAV_CMD_NAV_TAKEOFF,
-                (0.0, 0.0, 0.0, float("nan"), 0.0, 0.0, float(rel_alt_m)),
+                (0.0, 0.0, 0.0, NAN, 0.0, 0.0, float(rel_alt_m)),
                 note="NAV_TAKEOFF, param7 above home",
             ),
         ]
     return [
         MavCommand(
             MAV_CMD_NAV_TAKEOFF,
-            (0.0, 0.0, 0.0, float("nan"), float("nan"), float("nan"), float(home_amsl_m + rel_alt_m)),
+            (0.0, 0.0, 0.0, NAN, NAN, NAN, float(home_amsl_m + rel_alt_m)),
             note="NAV_TAKEOFF, param7 AMSL",
         )
     ]
@@ -201,12 +213,12 @@ def reposition_command(lat_deg: float, lon_deg: float, alt_amsl_m: float, speed_
             float(speed_m_s),
             float(MAV_DO_REPOSITION_FLAGS_CHANGE_MODE),
             0.0,
-            0.0,
+            NAN,  # yaw: keep
             int(round(lat_deg * 1e7)),
             int(round(lon_deg * 1e7)),
             float(alt_amsl_m),
         ),
-        frame=5,
+        frame=MAV_FRAME_GLOBAL_INT,
         note="COMMAND_INT frame GLOBAL_INT, lat/lon 1e7, alt AMSL",
     )
 
@@ -279,8 +291,3 @@ def _stack(autopilot: str) -> str:
     if autopilot not in PARAMS:
         raise ValueError(f"unknown autopilot {autopilot!r}; expected px4 or ardupilot")
     return autopilot
-
-
-def needs_own_command(autopilot: str, action: str) -> bool:
-    """True where MAVSDK's Action plugin would not do what :data:`ACTION_MODES` says (ArduCopter hold)."""
-    return autopilot == "ardupilot" and action == "hold"

@@ -1,26 +1,21 @@
-"""One UAV-BS: its own MAVSDK ``Mavsdk`` + ``System`` + plugins, every call bounded by a timeout.
+"""One UAV-BS: its system on a shared :class:`~gcs.fly.link.MavLink`, every call bounded by a timeout.
 
 Why it is built this way (MAVSDK 4.1.0, native ctypes binding):
 
-* **Isolation.** Each vehicle gets its own ``Mavsdk`` instance (own connection,
-  own callback thread) *and its own thread pool* for MAVSDK's blocking calls.
-  The ``mavsdk.asyncio`` wrappers (``ActionAsync``, ``GeofenceAsync``,
-  ``MavlinkDirectAsync``) run every call with ``run_in_executor(None, ...)`` on
-  the event loop's shared default executor (``min(32, cpus + 4)`` threads -- 6
-  on this machine): a handful of wedged calls would starve the whole fleet. So
-  we drive the same native plugin classes those wrappers wrap
-  (``mavsdk.plugins.*``) through a per-vehicle ``ThreadPoolExecutor``. A call
-  that outlives its timeout keeps its thread; once all of a vehicle's threads
-  are stuck the vehicle is *wedged*: further calls fail at once instead of
-  queueing, and the rest of the fleet is untouched (``tests/fly/test_isolation.py``).
-* **Reposition.** ``Action.goto_location`` in 4.1.0 sends DO_REPOSITION as
-  COMMAND_INT with frame 0; current PX4 answers MAV_RESULT 9 (unsupported frame),
-  MAVSDK retries and fires the result callback several times, and the blocking
-  wrapper wedges MAVSDK's callback thread. We send the COMMAND_INT ourselves
-  through ``MavlinkDirect.send_command``: command 192, frame
-  ``MAV_FRAME_GLOBAL_INT`` (5), lat/lon * 1e7, altitude AMSL, param2 =
-  ``MAV_DO_REPOSITION_FLAGS_CHANGE_MODE`` (ArduPilot needs it to switch to
-  GUIDED; PX4 accepts it), and read the MAV_RESULT of the COMMAND_ACK ourselves.
+* **One command path.** Every command -- arm, takeoff, hold, RTL, land,
+  reposition, in ``gcs fly`` and ``gcs ops`` alike -- is a
+  :class:`gcs.fly.dialect.MavCommand` chosen by the dialect table for the
+  vehicle's flight stack and sent by :meth:`UavLink.send_command` through
+  ``MavlinkDirect.send_command_async``; the COMMAND_ACK's MAV_RESULT is the
+  result. MAVSDK's ``Action`` plugin is not used: its ``hold`` is LOITER on
+  ArduCopter (we want GUIDED) and its ``goto_location`` sends DO_REPOSITION in
+  frame 0, which current PX4 answers 9 and which wedges MAVSDK's callback thread.
+* **No thread per call.** Commands and fence transfers use MAVSDK's callback
+  (``*_async``) functions, so hundreds of vehicles can have a command in flight
+  without hundreds of threads; the few blocking calls run on the link's pool.
+* **Shared links.** Vehicles with the same connection URL share one
+  :class:`~gcs.fly.link.MavLink` (one ``Mavsdk``); each binds to *its* system id.
+  :func:`open_links` builds them for a fleet. Isolation is per link.
 * **Teardown order.** Plugins are destroyed before their ``System`` and the
   ``System`` before its ``Mavsdk``; the other way round libmavsdk aborts.
 * **Telemetry** arrives on MAVSDK's callback thread; the callbacks only store
@@ -34,32 +29,19 @@ from __future__ import annotations
 import asyncio
 import json
 import math
-import threading
 import time
 from collections import deque
-from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from ..config import Fleet, Vehicle
+from ..config import Fleet, Vehicle, connection_key
 from ..geo import distance_m
+from . import dialect
+from .dialect import MavCommand
+from .link import LinkError, MavLink, WedgedError
 
-MAV_CMD_DO_REPOSITION = 192
-MAV_FRAME_GLOBAL_INT = 5
-MAV_DO_REPOSITION_FLAGS_CHANGE_MODE = 1
-MAV_RESULT_NAMES = {
-    0: "ACCEPTED",
-    1: "TEMPORARILY_REJECTED",
-    2: "DENIED",
-    3: "UNSUPPORTED",
-    4: "FAILED",
-    5: "IN_PROGRESS",
-    6: "CANCELLED",
-    7: "COMMAND_LONG_ONLY",
-    8: "COMMAND_INT_ONLY",
-    9: "COMMAND_UNSUPPORTED_MAV_FRAME",
-}
+__all__ = ["CommandResult", "Telemetry", "UavLink", "VehicleError", "WedgedError", "open_links", "failed"]
 
 
 @dataclass
@@ -69,13 +51,29 @@ class CommandResult:
     vehicle: str
     command: str
     ok: bool
-    result: str  # "SUCCESS", "TIMEOUT", "WEDGED", an ActionResult/GeofenceResult name, or a MAV_RESULT name
+    result: str  # "ACCEPTED", a MAV_RESULT name, "TIMEOUT", "WEDGED", "NOT_CONNECTED", a GeofenceResult name ...
     latency_s: float
     mav_result: int | None = None
     detail: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def failed(vehicle: str, name: str, err: BaseException, t0: float, prefix: str = "") -> CommandResult:
+    """The one place an exception of a vehicle call becomes a failed :class:`CommandResult`.
+
+    ``TimeoutError`` -> ``TIMEOUT``, :class:`WedgedError` -> ``WEDGED``, a MAVSDK
+    plugin error -> its result enum's name (``prefix`` + name), anything else its
+    type name.
+    """
+    latency = time.monotonic() - t0
+    if isinstance(err, TimeoutError):
+        return CommandResult(vehicle, name, False, "TIMEOUT", latency, detail="no answer within the timeout")
+    if isinstance(err, WedgedError):
+        return CommandResult(vehicle, name, False, "WEDGED", latency, detail=str(err))
+    res = getattr(getattr(err, "result", None), "name", None) or type(err).__name__
+    return CommandResult(vehicle, name, False, f"{prefix}{res}", latency, detail=str(err)[:200])
 
 
 @dataclass
@@ -99,10 +97,14 @@ class Telemetry:
     home_lat: float = math.nan
     home_lon: float = math.nan
     home_amsl_m: float = math.nan
+    gps_fix: int = 0  # GPS_FIX_TYPE
+    gps_fix_name: str = "NO_GPS"
+    gps_satellites: int = 0
+    gps_at: float = -math.inf
     heartbeat_at: float = -math.inf
     heartbeats: int = 0
     connected: bool = False
-    status_texts: deque = field(default_factory=lambda: deque(maxlen=20))
+    status_texts: deque[tuple[float, str, str]] = field(default_factory=lambda: deque(maxlen=20))
 
     def link_age_s(self, now: float | None = None) -> float:
         return (time.monotonic() if now is None else now) - self.heartbeat_at
@@ -130,115 +132,73 @@ class VehicleError(Exception):
     """A vehicle could not be connected or prepared; the message names the vehicle and the reason."""
 
 
-class UavLink:
-    """One UAV-BS as the controller sees it. Create, ``await connect()``, command, ``await close()``."""
+def open_links(vehicles: Iterable[Vehicle], fleet: Fleet, threads: int | None = None) -> dict[str, UavLink]:
+    """One :class:`UavLink` per vehicle, and one :class:`MavLink` per distinct connection (vehicles share it).
 
-    def __init__(self, vehicle: Vehicle, fleet: Fleet, threads: int = 3) -> None:
+    ``threads``: worker threads per link (default: 3, plus one per 25 vehicles on it).
+    """
+    vehicles = list(vehicles)
+    groups: dict[str, list[Vehicle]] = {}
+    for v in vehicles:
+        groups.setdefault(connection_key(v.connection), []).append(v)
+    links: dict[str, MavLink] = {
+        key: MavLink(vs[0].connection, threads or 3 + len(vs) // 25) for key, vs in groups.items()
+    }
+    return {v.id: UavLink(v, fleet, link=links[connection_key(v.connection)]) for v in vehicles}
+
+
+class UavLink:
+    """One UAV-BS as the controller sees it. Create, ``await connect()``, command, ``await close()``.
+
+    Without ``link`` the vehicle gets a link of its own (``threads`` worker threads).
+    """
+
+    def __init__(self, vehicle: Vehicle, fleet: Fleet, threads: int = 3, link: MavLink | None = None) -> None:
         self.cfg = vehicle
         self.fleet = fleet
         self.id = vehicle.id
         self.system_id = vehicle.system_id
         self.tel = Telemetry()
-        self.threads = threads
-        self._pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix=f"mavsdk-{vehicle.id}")
-        self._busy = 0
-        self._busy_lock = threading.Lock()
-        self._mavsdk: Any = None
+        self.link = link if link is not None else MavLink(vehicle.connection, threads)
+        self.link.attach()
         self._system: Any = None
         self._plugins: dict[str, Any] = {}
+        self._takeoff_rel_m = fleet.altitude_m
         self.autopilot: str = "unknown"
 
     # ------------------------------------------------------------------ plumbing
     @property
     def wedged(self) -> bool:
-        """Every worker thread is stuck in a MAVSDK call that outlived its timeout."""
-        return self._busy >= self.threads
+        """The vehicle's link is wedged (its MAVSDK calls never return)."""
+        return self.link.wedged
 
     @property
     def busy_threads(self) -> int:
-        return self._busy
-
-    def _release(self, _fut: Any) -> None:
-        with self._busy_lock:
-            self._busy -= 1
+        return self.link.busy_threads
 
     async def _blocking(self, fn: Callable[..., Any], *args: Any, timeout_s: float) -> Any:
-        """Run one blocking MAVSDK call on this vehicle's own threads, bounded by ``timeout_s``.
+        return await self.link.blocking(fn, *args, timeout_s=timeout_s)
 
-        Raises ``asyncio.TimeoutError`` on timeout (the thread stays busy until
-        MAVSDK returns) and :class:`WedgedError` when no thread is free.
-        """
-        with self._busy_lock:
-            if self._busy >= self.threads:
-                raise WedgedError(f"{self.id}: all {self.threads} MAVSDK threads are stuck in earlier calls")
-            self._busy += 1
-        try:
-            cf = self._pool.submit(fn, *args)
-        except RuntimeError:  # pool shut down
-            self._release(None)
-            raise WedgedError(f"{self.id}: vehicle closed") from None
-        cf.add_done_callback(self._release)
-        return await asyncio.wait_for(asyncio.wrap_future(cf), timeout_s)
-
-    async def _command(
-        self, name: str, fn: Callable[..., Any], *args: Any, timeout_s: float | None = None
-    ) -> CommandResult:
-        """A MAVSDK action call as a :class:`CommandResult` (ok when the plugin reports SUCCESS)."""
-        timeout_s = self.fleet.timeouts.command_s if timeout_s is None else timeout_s
-        t0 = time.monotonic()
-        if self._plugins.get("action") is None:
-            return CommandResult(self.id, name, False, "NOT_CONNECTED", 0.0)
-        try:
-            await self._blocking(fn, *args, timeout_s=timeout_s)
-            return CommandResult(self.id, name, True, "SUCCESS", time.monotonic() - t0)
-        except TimeoutError:
-            return CommandResult(
-                self.id, name, False, "TIMEOUT", time.monotonic() - t0, detail=f"no answer within {timeout_s:g} s"
-            )
-        except WedgedError as err:
-            return CommandResult(self.id, name, False, "WEDGED", time.monotonic() - t0, detail=str(err))
-        except Exception as err:  # MAVSDK's ActionError etc.: the result enum says why
-            res = getattr(getattr(err, "result", None), "name", type(err).__name__)
-            return CommandResult(self.id, name, False, str(res), time.monotonic() - t0, detail=str(err)[:200])
+    @property
+    def stack(self) -> str:
+        """The dialect the commands are chosen for: ``ardupilot``, else PX4 (also for an unknown autopilot)."""
+        return "ardupilot" if self.autopilot == "ardupilot" else "px4"
 
     # ------------------------------------------------------------------ connect
     async def connect(self, timeout_s: float | None = None) -> None:
-        """Open this vehicle's own MAVSDK instance, wait for its autopilot, check the system id, subscribe.
+        """Open (or join) the link, wait for the autopilot with this vehicle's system id, subscribe.
 
-        Raises :class:`VehicleError` on timeout, a wrong system id, or an
-        autopilot other than the configured one.
+        Raises :class:`VehicleError` on timeout, when only other system ids are
+        heard, or on an autopilot other than the configured one.
         """
-        from mavsdk import Configuration, Mavsdk
-        from mavsdk.component_type import ComponentType
-
         timeout_s = self.fleet.timeouts.connect_s if timeout_s is None else timeout_s
-        loop = asyncio.get_running_loop()
-        self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         try:
-            await self._blocking(self._mavsdk.add_any_connection_with_handle, self.cfg.connection, timeout_s=timeout_s)
-        except TimeoutError:
-            raise VehicleError(f"{self.id}: opening {self.cfg.connection} timed out") from None
-        except ConnectionError as err:
-            raise VehicleError(f"{self.id}: cannot open {self.cfg.connection}: {err}") from None
-        fut: asyncio.Future = loop.create_future()
-
-        def found(system: Any) -> None:  # MAVSDK callback thread
-            loop.call_soon_threadsafe(lambda: fut.done() or fut.set_result(system))
-
-        handle = self._mavsdk.first_autopilot_async(float(timeout_s), found)
-        try:
-            system = await asyncio.wait_for(fut, timeout_s + 1.0)
-        except TimeoutError:
-            system = None
-        finally:
-            self._mavsdk.cancel_first_autopilot(handle)
-        if system is None:
-            raise VehicleError(f"{self.id}: no autopilot heard on {self.cfg.connection} within {timeout_s:g} s")
-        seen = system.get_system_id()
-        if seen != self.system_id:
-            raise VehicleError(
-                f"{self.id}: autopilot on {self.cfg.connection} has system id {seen}, fleet file says {self.system_id}"
-            )
+            await self.link.open(timeout_s)
+            system = await self.link.system(self.system_id, timeout_s)
+        except LinkError as err:
+            raise VehicleError(f"{self.id}: {err}") from None
+        except WedgedError as err:
+            raise VehicleError(f"{self.id}: {err}") from None
         self.autopilot = system.autopilot_type().name.lower()
         if self.cfg.autopilot != "auto" and self.autopilot != self.cfg.autopilot:
             raise VehicleError(
@@ -248,18 +208,12 @@ class UavLink:
         self._subscribe(system)
 
     def _subscribe(self, system: Any) -> None:
-        from mavsdk.plugins.action import Action
         from mavsdk.plugins.geofence import Geofence
         from mavsdk.plugins.mavlink_direct import MavlinkDirect
         from mavsdk.plugins.telemetry import Telemetry as TelemetryPlugin
 
         tel = self.tel
-        p = {
-            "telemetry": TelemetryPlugin(system),
-            "action": Action(system),
-            "geofence": Geofence(system),
-            "direct": MavlinkDirect(system),
-        }
+        p = {"telemetry": TelemetryPlugin(system), "geofence": Geofence(system), "direct": MavlinkDirect(system)}
         self._plugins = p
         t = p["telemetry"]
         now = time.monotonic
@@ -281,11 +235,15 @@ class UavLink:
             tel.health_ok = bool(h.is_global_position_ok and h.is_home_position_ok)
             tel.armable = bool(h.is_armable)
 
+        def on_gps(g: Any, _ud: Any) -> None:
+            tel.gps_fix, tel.gps_fix_name = int(g.fix_type), getattr(g.fix_type, "name", str(g.fix_type))
+            tel.gps_satellites, tel.gps_at = int(g.num_satellites), now()
+
         def on_status(s: Any, _ud: Any) -> None:
             tel.status_texts.append((round(time.time(), 3), s.type.name, s.text))
 
         def on_heartbeat(msg: Any, _ud: Any) -> None:
-            if msg.system_id == self.system_id and msg.component_id == 1:
+            if msg.component_id == 1:  # MavlinkDirect delivers this system's messages only
                 tel.heartbeat_at = now()
                 tel.heartbeats += 1
 
@@ -296,6 +254,7 @@ class UavLink:
         t.subscribe_battery(on_battery)
         t.subscribe_home(on_home)
         t.subscribe_health(on_health)
+        t.subscribe_gps_info(on_gps)
         t.subscribe_in_air(lambda v, _ud: setattr(tel, "in_air", bool(v)))
         t.subscribe_armed(lambda v, _ud: setattr(tel, "armed", bool(v)))
         t.subscribe_flight_mode(lambda m, _ud: setattr(tel, "flight_mode", m.name))
@@ -304,7 +263,7 @@ class UavLink:
         p["direct"].subscribe_message("HEARTBEAT", on_heartbeat)
         system.subscribe_is_connected(on_connected)
         tel.connected = bool(system.is_connected())
-        tel.heartbeat_at = now()  # first_autopilot just heard it
+        tel.heartbeat_at = now()  # discovery just heard it
 
     # ------------------------------------------------------------------ state helpers
     @property
@@ -338,137 +297,134 @@ class UavLink:
                 return False
             await asyncio.sleep(poll_s)
 
-    async def call(self, plugin: str, method: str, *args: Any, timeout_s: float | None = None) -> Any:
-        """Hook for :mod:`gcs.ops` / :mod:`gcs.fly.dialect`: one blocking plugin call on this vehicle's own threads.
-
-        ``plugin`` is ``telemetry``, ``action``, ``geofence`` or ``direct``
-        (e.g. ``call("geofence", "download_geofence")``), bounded by
-        ``timeout_s`` (default ``timeouts.command_s``). Raises ``KeyError`` when
-        not connected, ``asyncio.TimeoutError``, :class:`WedgedError`, or the
-        plugin's own error.
-        """
-        fn = getattr(self._plugins[plugin], method)
-        return await self._blocking(
-            fn, *args, timeout_s=self.fleet.timeouts.command_s if timeout_s is None else timeout_s
-        )
-
-    # ------------------------------------------------------------------ actions
-    async def arm(self) -> CommandResult:
-        return await self._command("arm", self._plugins["action"].arm) if self._plugins else self._nc("arm")
-
-    async def set_takeoff_altitude(self, rel_alt_m: float) -> CommandResult:
-        return (
-            await self._command("set_takeoff_altitude", self._plugins["action"].set_takeoff_altitude, float(rel_alt_m))
-            if self._plugins
-            else self._nc("set_takeoff_altitude")
-        )
-
-    async def takeoff(self) -> CommandResult:
-        return await self._command("takeoff", self._plugins["action"].takeoff) if self._plugins else self._nc("takeoff")
-
-    async def hold(self) -> CommandResult:
-        return await self._command("hold", self._plugins["action"].hold) if self._plugins else self._nc("hold")
-
-    async def rtl(self) -> CommandResult:
-        return (
-            await self._command("rtl", self._plugins["action"].return_to_launch) if self._plugins else self._nc("rtl")
-        )
-
-    async def land(self) -> CommandResult:
-        return await self._command("land", self._plugins["action"].land) if self._plugins else self._nc("land")
-
-    async def exit_action(self, action: str) -> CommandResult:
-        """The fleet's configured exit action: ``hold``, ``rtl`` or ``land``."""
-        return await {"hold": self.hold, "rtl": self.rtl, "land": self.land}[action]()
-
+    # ------------------------------------------------------------------ the command path
     def _nc(self, name: str) -> CommandResult:
         return CommandResult(self.id, name, False, "NOT_CONNECTED", 0.0)
 
-    async def reposition(
-        self, lat: float, lon: float, alt_amsl_m: float | None = None, speed_m_s: float = -1.0
-    ) -> CommandResult:
-        """DO_REPOSITION (192) as COMMAND_INT, frame MAV_FRAME_GLOBAL_INT, through MavlinkDirect; ok iff ACCEPTED.
+    async def send_command(self, name: str, cmd: MavCommand, timeout_s: float | None = None) -> CommandResult:
+        """One :class:`~gcs.fly.dialect.MavCommand` to this vehicle; ok iff its COMMAND_ACK says ACCEPTED.
 
-        The caller (the controller) has already checked the target against the
-        fence; this method only carries it out.
+        COMMAND_LONG, or COMMAND_INT when ``cmd.frame`` is set (lat/lon as 1e7
+        integers); NaN parameters travel as JSON ``null``, which MAVSDK encodes
+        as NaN ("unset"). MAVSDK retransmits until the final ACK.
         """
-        if not self._plugins:
-            return self._nc("reposition")
-        alt = self.target_amsl_m() if alt_amsl_m is None else float(alt_amsl_m)
+        direct = self._plugins.get("direct")
+        if direct is None:
+            return self._nc(name)
         from mavsdk.plugins.mavlink_direct import MavlinkMessage
 
-        fields = {
-            "target_system": self.system_id,
-            "target_component": 1,
-            "frame": MAV_FRAME_GLOBAL_INT,
-            "command": MAV_CMD_DO_REPOSITION,
-            "current": 0,
-            "autocontinue": 0,
-            "param1": float(speed_m_s),
-            "param2": float(MAV_DO_REPOSITION_FLAGS_CHANGE_MODE),
-            "param3": 0.0,
-            "param4": 0.0,  # yaw: JSON has no NaN ("keep yaw"); a multicopter BS does not care where it points
-            "x": int(round(lat * 1e7)),
-            "y": int(round(lon * 1e7)),
-            "z": alt,
-        }
+        msg_name, fields = cmd.message(self.system_id, 1)
         msg = MavlinkMessage(
-            message_name="COMMAND_INT",
+            message_name=msg_name,
             target_system_id=self.system_id,
             target_component_id=1,
             fields_json=json.dumps(fields),
         )
+        timeout_s = self.fleet.timeouts.command_s if timeout_s is None else timeout_s
         t0 = time.monotonic()
-        timeout_s = self.fleet.timeouts.command_s
         try:
-            ack = await self._blocking(self._plugins["direct"].send_command, msg, timeout_s=timeout_s)
-        except TimeoutError:
-            return CommandResult(
-                self.id, "reposition", False, "TIMEOUT", time.monotonic() - t0, detail=f"no ACK within {timeout_s:g} s"
-            )
-        except WedgedError as err:
-            return CommandResult(self.id, "reposition", False, "WEDGED", time.monotonic() - t0, detail=str(err))
-        except Exception as err:  # MavlinkDirectError: no final ACK (MAVSDK's own retries ran out)
-            res = getattr(getattr(err, "result", None), "name", type(err).__name__)
-            return CommandResult(
-                self.id, "reposition", False, f"NO_ACK_{res}", time.monotonic() - t0, detail=str(err)[:200]
-            )
+            result, ack, _ud = await self.link.callback_call(lambda cb: direct.send_command_async(msg, cb), timeout_s)
+        except (TimeoutError, WedgedError, RuntimeError) as err:
+            return failed(self.id, name, err, t0)
         latency = time.monotonic() - t0
+        if result.name != "SUCCESS":  # no final ACK: MAVSDK's own retransmissions ran out
+            return CommandResult(self.id, name, False, f"NO_ACK_{result.name}", latency)
         try:
-            ack_fields = json.loads(ack.fields_json)
-            code = int(ack_fields.get("result"))
-        except (ValueError, TypeError, json.JSONDecodeError):
-            return CommandResult(self.id, "reposition", False, "BAD_ACK", latency, detail=str(ack.fields_json)[:200])
-        name = MAV_RESULT_NAMES.get(code, f"MAV_RESULT_{code}")
-        return CommandResult(self.id, "reposition", code == 0, name, latency, mav_result=code)
+            code = int(json.loads(ack.fields_json)["result"])
+        except (KeyError, ValueError, TypeError, json.JSONDecodeError):
+            return CommandResult(self.id, name, False, "BAD_ACK", latency, detail=str(ack.fields_json)[:200])
+        return CommandResult(self.id, name, code == 0, dialect.result_name(code), latency, mav_result=code)
+
+    async def send_sequence(self, name: str, cmds: list[MavCommand]) -> CommandResult:
+        """Commands in order, stopping at the first one not accepted; the last result (named ``name``)."""
+        res = self._nc(name)
+        for cmd in cmds:
+            res = await self.send_command(name, cmd)
+            if not res.ok:
+                break
+        return res
+
+    # ------------------------------------------------------------------ actions (all from the dialect table)
+    async def arm(self) -> CommandResult:
+        return await self.send_command("arm", dialect.arm_command(True))
+
+    async def set_takeoff_altitude(self, rel_alt_m: float) -> CommandResult:
+        """Remember the takeoff height: it travels in NAV_TAKEOFF param7 on both stacks (nothing is sent)."""
+        if not rel_alt_m > 0:
+            return CommandResult(self.id, "set_takeoff_altitude", False, "INVALID", 0.0, detail=f"{rel_alt_m} m")
+        self._takeoff_rel_m = float(rel_alt_m)
+        return CommandResult(self.id, "set_takeoff_altitude", True, "STORED", 0.0, detail="sent with NAV_TAKEOFF")
+
+    async def takeoff(self) -> CommandResult:
+        """The dialect's takeoff sequence (ArduCopter: GUIDED, then NAV_TAKEOFF) to the stored height."""
+        return await self.send_sequence(
+            "takeoff", dialect.takeoff_sequence(self.stack, self._takeoff_rel_m, self.home_amsl_m())
+        )
+
+    async def action(self, action: str) -> CommandResult:
+        """``hold``, ``rtl`` or ``land`` as the dialect table says for this stack (ArduCopter hold = GUIDED)."""
+        return await self.send_command(action, dialect.action_command(self.stack, action))
+
+    async def hold(self) -> CommandResult:
+        return await self.action("hold")
+
+    async def rtl(self) -> CommandResult:
+        return await self.action("rtl")
+
+    async def land(self) -> CommandResult:
+        return await self.action("land")
+
+    async def exit_action(self, action: str) -> CommandResult:
+        """The fleet's configured exit action: ``hold``, ``rtl`` or ``land``."""
+        return await self.action(action)
+
+    async def reposition(
+        self, lat: float, lon: float, alt_amsl_m: float | None = None, speed_m_s: float = -1.0
+    ) -> CommandResult:
+        """DO_REPOSITION as COMMAND_INT in MAV_FRAME_GLOBAL_INT with CHANGE_MODE (the dialect's command).
+
+        The caller (the controller) has already checked the target against the
+        fence; this method only carries it out.
+        """
+        alt = self.target_amsl_m() if alt_amsl_m is None else float(alt_amsl_m)
+        return await self.send_command("reposition", dialect.reposition_command(lat, lon, alt, speed_m_s))
 
     # ------------------------------------------------------------------ geofence
+    async def download_fence(self, timeout_s: float | None = None) -> Any:
+        """The polygons on board (MAVSDK ``GeofenceData``); raises like a plugin call (TimeoutError, WedgedError ...)."""
+        gf = self._plugins.get("geofence")
+        if gf is None:
+            raise VehicleError(f"{self.id}: not connected")
+        result, data, _ud = await self.link.callback_call(
+            gf.download_geofence_async, self.fleet.timeouts.command_s if timeout_s is None else timeout_s
+        )
+        if result.name != "SUCCESS":
+            from mavsdk.plugins.geofence import GeofenceError
+
+            raise GeofenceError(result, "download_geofence()")
+        return data
+
     async def upload_fence(self) -> CommandResult:
         """Upload the fleet's inclusion polygon and exclusion zones, read them back and compare."""
-        if not self._plugins:
+        gf = self._plugins.get("geofence")
+        if gf is None:
             return self._nc("fence")
-        from mavsdk.plugins.geofence import FenceType, GeofenceData, Point, Polygon
+        from mavsdk.plugins.geofence import GeofenceData
 
-        gf = self.fleet.geofence
-
-        def poly(ring: list, kind: Any) -> Any:
-            pts = list(ring[:-1]) if len(ring) > 1 and tuple(ring[0]) == tuple(ring[-1]) else list(ring)
-            return Polygon([Point(float(a), float(b)) for a, b in pts], kind)
-
-        want = [poly(gf.inclusion, FenceType.INCLUSION)] + [poly(z, FenceType.EXCLUSION) for z in gf.exclusions]
+        want = fence_polygons(self.fleet)
         t0 = time.monotonic()
-        up = await self._command("fence_upload", self._plugins["geofence"].upload_geofence, GeofenceData(want, []))
-        if not up.ok:
-            return up
         try:
-            got = await self._blocking(
-                self._plugins["geofence"].download_geofence, timeout_s=self.fleet.timeouts.command_s
+            (result, _ud) = await self.link.callback_call(
+                lambda cb: gf.upload_geofence_async(GeofenceData(want, []), cb), self.fleet.timeouts.command_s
             )
+        except (TimeoutError, WedgedError, RuntimeError) as err:
+            return failed(self.id, "fence_upload", err, t0)
+        if result.name != "SUCCESS":
+            return CommandResult(self.id, "fence_upload", False, result.name, time.monotonic() - t0)
+        try:
+            got = await self.download_fence()
         except Exception as err:
-            res = getattr(getattr(err, "result", None), "name", type(err).__name__)
-            return CommandResult(
-                self.id, "fence", False, f"READBACK_{res}", time.monotonic() - t0, detail=str(err)[:200]
-            )
+            return failed(self.id, "fence", err, t0, prefix="READBACK_")
         problem = fence_mismatch(want, got.polygons)
         return CommandResult(
             self.id,
@@ -481,34 +437,35 @@ class UavLink:
 
     # ------------------------------------------------------------------ teardown
     async def close(self, timeout_s: float = 5.0) -> None:
-        """Destroy plugins, then the System, then the Mavsdk (libmavsdk aborts in any other order).
+        """Destroy this vehicle's plugins, then leave the link (the last vehicle out destroys the ``Mavsdk``).
 
-        A wedged vehicle's instance is left alone: destroying it under a thread
-        still blocked inside libmavsdk is worse than leaking it until exit.
+        A wedged link is left alone: destroying it under a thread still blocked
+        inside libmavsdk is worse than leaking it until exit.
         """
-        if self._mavsdk is None:
-            return
-        mav, system, plugins = self._mavsdk, self._system, list(self._plugins.values())
-        self._plugins, self._system, self._mavsdk = {}, None, None
+        plugins, self._plugins, self._system = list(self._plugins.values()), {}, None
+        if plugins and not self.link.wedged:
 
-        def destroy() -> None:
-            for plugin in plugins:
-                plugin.destroy()
-            if system is not None:
-                system.destroy()
-            mav.destroy()
+            def destroy() -> None:
+                for plugin in plugins:
+                    plugin.destroy()
 
-        if self._busy == 0:
-            loop = asyncio.get_running_loop()
             try:
-                await asyncio.wait_for(loop.run_in_executor(self._pool, destroy), timeout_s)
-            except (TimeoutError, RuntimeError):
+                await self.link.blocking(destroy, timeout_s=timeout_s)
+            except (TimeoutError, WedgedError):
                 pass
-        self._pool.shutdown(wait=False, cancel_futures=True)
+        await self.link.release(timeout_s)
 
 
-class WedgedError(RuntimeError):
-    """No free worker thread: earlier MAVSDK calls of this vehicle never returned."""
+def fence_polygons(fleet: Fleet) -> list[Any]:
+    """The fleet's geofence as MAVSDK polygons (inclusion first), open rings as the autopilot stores them."""
+    from mavsdk.plugins.geofence import FenceType, Point, Polygon
+
+    def poly(ring: list[tuple[float, float]], kind: Any) -> Any:
+        pts = list(ring[:-1]) if len(ring) > 1 and tuple(ring[0]) == tuple(ring[-1]) else list(ring)
+        return Polygon([Point(float(a), float(b)) for a, b in pts], kind)
+
+    gf = fleet.geofence
+    return [poly(gf.inclusion, FenceType.INCLUSION)] + [poly(z, FenceType.EXCLUSION) for z in gf.exclusions]
 
 
 def fence_mismatch(want: list[Any], got: list[Any], tol_deg: float = 2e-7) -> str | None:

@@ -112,7 +112,7 @@ def test_sigint_mid_period(tmp_path):
     assert c.first("end")["reason"] == "SIGINT"
     ex = c.first("exit")
     assert ex["action"] == "rtl" and set(ex["results"]) == {"uav1", "uav2", "uav3"}
-    assert all(r["ok"] and r["result"] == "SUCCESS" for r in ex["results"].values())
+    assert all(r["ok"] and r["result"] == "ACCEPTED" for r in ex["results"].values())
     assert [json.loads(line)["period"] for line in out.splitlines()][:2] == sorted({r["period"] for r in c.of("plan")})[
         :2
     ]
