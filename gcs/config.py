@@ -249,6 +249,8 @@ class Feed(_Strict):
     max_ues: Annotated[int, Field(ge=1, le=1_000_000)] = 10_000
     # A UDP datagram longer than this is dropped unparsed (``oversized``).
     max_datagram_bytes: Annotated[int, Field(ge=64, le=65507)] = 8192
+    # geolife: every trip starts together; True also moves each trip (rigidly) to start in the fleet's area
+    recentre: bool = True
 
     @model_validator(mode="after")
     def _path_needed(self) -> Feed:

@@ -77,3 +77,14 @@ def flight_energy_j(distance_m: ArrayLike, a: Airframe, speed_m_s: float | None 
 def battery_energy_j(a: Airframe) -> float:
     """Usable battery energy in joules (Wh * 3600)."""
     return a.battery_wh * 3600.0
+
+
+def period_drain_pct(distance_m: float, a: Airframe, period_s: float) -> float:
+    """Battery percent one dry-run period costs: the reposition leg plus hovering for the period.
+
+    The one battery model of a planned (not flown) period: the dry-run executor drains its
+    vehicles with it and the report's reactive baseline drains its own, so both arms of a
+    comparison run out of charge the same way.
+    """
+    used_j = float(flight_energy_j(distance_m, a)) + hover_power_w(a) * period_s
+    return 100.0 * used_j / battery_energy_j(a)

@@ -1,4 +1,5 @@
-"""Synthetic UE mobility around a point: random-waypoint walkers, Gauss-Markov movers, vehicles on a street grid.
+"""Synthetic UE mobility around a point: random-waypoint walkers, Gauss-Markov movers, vehicles on a street grid,
+coherent groups of walkers or vehicles, and a crowd leaving a venue.
 
 The project ships no real traces (GeoLife may not be copied into it), so the
 demo, the tests, the benchmarks and the controller's synthetic feed all use
@@ -12,6 +13,9 @@ Python loop over time steps only).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from functools import partial
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -20,6 +24,8 @@ from gcs.geo import LocalFrame
 
 #: Default population: (kind, fraction). Kinds: ``walker`` (random waypoint, 0.8-1.8 m/s, pauses),
 #: ``gauss_markov`` (cyclist-like, 2-6 m/s, smooth random heading), ``vehicle`` (street grid, 6-14 m/s, stops).
+#: Also available for ``mix``: ``group_walker`` and ``group_vehicle`` (coherent groups of 10-30 UEs at 1-3 and
+#: 5-10 m/s) and ``egress`` (a crowd leaving a venue at the centre along the streets).
 DEFAULT_MIX: tuple[tuple[str, float], ...] = (("walker", 0.45), ("gauss_markov", 0.25), ("vehicle", 0.30))
 T0_S = 1_700_000_000.0  # a fixed epoch so generated files are reproducible
 
@@ -35,10 +41,20 @@ def _counts(n: int, mix: tuple[tuple[str, float], ...]) -> list[tuple[str, int]]
     return [(k, int(c)) for (k, _), c in zip(mix, base)]
 
 
-def _walkers(n: int, steps: int, dt: float, half: float, rng: np.random.Generator) -> NDArray[np.float64]:
+def _walkers(
+    n: int,
+    steps: int,
+    dt: float,
+    half: float,
+    rng: np.random.Generator,
+    speed_m_s: tuple[float, float] = (0.8, 1.8),
+    pause_s: float = 120.0,
+) -> NDArray[np.float64]:
+    """Random waypoint: straight legs to uniform goals at a uniform speed, a pause of up to ``pause_s`` half the time."""
+    lo, hi = speed_m_s
     pos = rng.uniform(-half, half, (n, 2))
     goal = rng.uniform(-half, half, (n, 2))
-    speed = rng.uniform(0.8, 1.8, n)
+    speed = rng.uniform(lo, hi, n)
     pause = np.zeros(n)
     out = np.empty((steps, n, 2))
     for k in range(steps):
@@ -55,8 +71,8 @@ def _walkers(n: int, steps: int, dt: float, half: float, rng: np.random.Generato
         if arrive.any():
             m = int(arrive.sum())
             goal[arrive] = rng.uniform(-half, half, (m, 2))
-            speed[arrive] = rng.uniform(0.8, 1.8, m)
-            pause[arrive] = rng.uniform(0.0, 120.0, m) * (rng.random(m) < 0.5)
+            speed[arrive] = rng.uniform(lo, hi, m)
+            pause[arrive] = rng.uniform(0.0, pause_s, m) * (rng.random(m) < 0.5)
     return out
 
 
@@ -113,7 +129,90 @@ def _vehicles(
     return out
 
 
-_KINDS = {"walker": _walkers, "gauss_markov": _gauss_markov, "vehicle": _vehicles}
+def _group_sizes(n: int, size: tuple[int, int], rng: np.random.Generator) -> list[int]:
+    """Group sizes drawn uniformly in ``size`` until they hold ``n`` UEs (the last group takes what is left)."""
+    sizes: list[int] = []
+    while sum(sizes) < n:
+        sizes.append(int(rng.integers(size[0], size[1] + 1)))
+    sizes[-1] -= sum(sizes) - n
+    return sizes
+
+
+def _groups(
+    n: int,
+    steps: int,
+    dt: float,
+    half: float,
+    rng: np.random.Generator,
+    *,
+    size: tuple[int, int],
+    speed_m_s: tuple[float, float],
+    pause_s: float,
+    spread_m: float,
+) -> NDArray[np.float64]:
+    """Coherent groups: 10-30 UEs (a tour, a class, a convoy) that move together.
+
+    Each group's centre follows a random-waypoint path at a speed drawn in ``speed_m_s``;
+    each member keeps its own place in the group (uniform in a disk of radius ``spread_m``)
+    and wobbles about it (AR(1), about 3 m). This is the motion the paper's thesis needs:
+    a cluster centre that drifts, so placing for where the group *will be* can pay.
+    Sizes, centres and members draw from three child streams, each consumed in time
+    order, so a longer run is the shorter one continued.
+    """
+    rng_size, rng_centre, rng_member = rng.spawn(3)
+    sizes = _group_sizes(n, size, rng_size)
+    group = np.repeat(np.arange(len(sizes)), sizes)
+    centre = _walkers(len(sizes), steps, dt, half, rng_centre, speed_m_s, pause_s)  # (steps, groups, 2)
+    r = spread_m * np.sqrt(rng_member.random(n))
+    a = rng_member.uniform(-np.pi, np.pi, n)
+    place = np.column_stack([r * np.cos(a), r * np.sin(a)])
+    rho, wobble_m = 0.95, 3.0
+    wob = np.zeros((n, 2))
+    out = np.empty((steps, n, 2))
+    for k in range(steps):
+        out[k] = centre[k, group] + place + wob
+        wob = rho * wob + wobble_m * np.sqrt(1 - rho**2) * rng_member.standard_normal((n, 2))
+    return out
+
+
+def _egress(
+    n: int, steps: int, dt: float, half: float, rng: np.random.Generator, block_m: float = 200.0
+) -> NDArray[np.float64]:
+    """A crowd leaving a venue along the streets: everyone starts at the venue (the centre crossing of a
+    ``block_m`` street grid), leaves at a time uniform in the first 10 minutes, and walks (1.0-1.6 m/s)
+    to a random crossing of the area along the streets (first along x then y, or the other way round),
+    where it stays. Streams of walkers share the main streets out, then spread. Every draw is made
+    before the first step, so the crowd does not depend on the duration."""
+    lim = np.floor(half / block_m)
+    dest = rng.integers(-lim, lim + 1, (n, 2)).astype(float) * block_m
+    x_first = rng.random(n) < 0.5
+    speed = rng.uniform(1.0, 1.6, n)
+    depart = rng.uniform(0.0, 600.0, n)
+    lateral = rng.normal(0.0, 4.0, (n, 2))  # which side of the street, and where in the crowd
+    start = rng.normal(0.0, 25.0, (n, 2))  # inside the venue
+    t = dt * np.arange(steps)[:, None]  # (steps, 1)
+    walked = np.clip(speed * (t - depart), 0.0, None)  # (steps, n)
+    first = np.where(x_first, np.abs(dest[:, 0]), np.abs(dest[:, 1]))
+    second = np.where(x_first, np.abs(dest[:, 1]), np.abs(dest[:, 0]))
+    s1 = np.minimum(walked, first)
+    s2 = np.clip(walked - first, 0.0, second)
+    sx, sy = np.sign(dest[:, 0]), np.sign(dest[:, 1])
+    x = np.where(x_first, sx * s1, sx * s2)
+    y = np.where(x_first, sy * s2, sy * s1)
+    left = (walked > 0)[..., None]  # still in the venue until it leaves
+    pos = np.stack([x, y], axis=-1) + lateral
+    return np.where(left, pos, start)
+
+
+_KINDS: dict[str, Callable[..., NDArray[np.float64]]] = {
+    "walker": _walkers,
+    "gauss_markov": _gauss_markov,
+    "vehicle": _vehicles,
+    # coherent groups of 10-30 UEs: walkers (1-3 m/s) and vehicles (5-10 m/s)
+    "group_walker": partial(_groups, size=(10, 30), speed_m_s=(1.0, 3.0), pause_s=60.0, spread_m=30.0),
+    "group_vehicle": partial(_groups, size=(10, 30), speed_m_s=(5.0, 10.0), pause_s=30.0, spread_m=50.0),
+    "egress": _egress,
+}
 
 
 def generate(

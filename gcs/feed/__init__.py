@@ -9,7 +9,7 @@ from ..config import Fleet
 from ..errors import InputError
 from .base import BadFix, Collector, DropCounter, Fix, FixFeed, Window, collect, parse_fix
 from .replay import ReplayFeed, geolife_feed
-from .synthetic import SyntheticFeed
+from .synthetic import SyntheticFeed, crowd_area
 from .udp import UdpFeed
 
 __all__ = [
@@ -51,7 +51,8 @@ def open_feed(
     if kind == "geolife":
         if not path:
             raise InputError("feed: kind geolife needs a path (--feed geolife:DIR)")
-        return geolife_feed(path, speed)
+        lat, lon, side = crowd_area(fleet)
+        return geolife_feed(path, speed, centre=(lat, lon) if cfg.recentre else None, area_m=side, seed=cfg.seed)
     if kind == "udp":
         return UdpFeed(bind or cfg.bind)
     raise InputError(f"feed: unknown kind {kind!r}; expected synthetic, csv, geolife or udp")

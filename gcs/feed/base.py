@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter, deque
-from collections.abc import AsyncIterator, Mapping
+from collections.abc import AsyncIterator, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -226,6 +226,9 @@ class Collector:
         self._lon = np.full(cap, np.nan)
         self._t = np.full(cap, -np.inf)
         self._samples: deque[tuple[float, NDArray[np.float64], NDArray[np.float64]]] = deque(maxlen=self.n_keep)
+        # Every sample since the last drain(), however long ago: the flight log must get all of them, not only
+        # the last window_s (a period longer than the window would otherwise lose its early samples).
+        self._undrained: list[tuple[float, NDArray[np.float64], NDArray[np.float64]]] = []
         self._next: float | None = None if t0 is None else float(t0)
         self.t0: float | None = self._next
         self.clock: float = -math.inf  # latest feed time seen
@@ -247,6 +250,7 @@ class Collector:
         lat = np.where(fresh, self._lat[:n], np.nan)
         lon = np.where(fresh, self._lon[:n], np.nan)
         self._samples.append((t, lat, lon))
+        self._undrained.append((t, lat, lon))
 
     def add(self, fix: Fix) -> None:
         """Take one valid fix (feeds deliver them in roughly increasing time).
@@ -286,13 +290,23 @@ class Collector:
 
     def window(self) -> Window:
         """The last ``window_s`` of samples as a :class:`Window` (UEs in first-seen order)."""
+        return self._as_window(self._samples)
+
+    def drain(self) -> Window:
+        """Every sample taken since the previous ``drain`` (all of them, not only the last ``window_s``)."""
+        w = self._as_window(self._undrained)
+        self._undrained = []
+        return w
+
+    def _as_window(self, samples: Iterable[tuple[float, NDArray[np.float64], NDArray[np.float64]]]) -> Window:
+        samples = list(samples)
         n = len(self._ids)
-        if not self._samples:
+        if not samples:
             return Window(tuple(self._ids), np.zeros(0), np.zeros((n, 0)), np.zeros((n, 0)))
-        t = np.array([s[0] for s in self._samples])
-        lat = np.full((n, len(self._samples)), np.nan)
-        lon = np.full((n, len(self._samples)), np.nan)
-        for k, (_, la, lo) in enumerate(self._samples):
+        t = np.array([s[0] for s in samples])
+        lat = np.full((n, len(samples)), np.nan)
+        lon = np.full((n, len(samples)), np.nan)
+        for k, (_, la, lo) in enumerate(samples):
             lat[: la.size, k] = la
             lon[: lo.size, k] = lo
         return Window(tuple(self._ids), t, lat, lon)

@@ -6,9 +6,10 @@ them, which is what a dry-run wants). Rows that cannot be used are skipped and
 counted in the feed's :class:`~gcs.feed.base.DropCounter`, exactly like a live
 feed; only a file that cannot be opened at all is an :class:`InputError`.
 
-GeoLife users were recorded on different days; with ``align=True`` every UE's
-track is shifted to start at the same instant so the crowd moves together,
-which is what a replay for the controller needs.
+GeoLife users were recorded on different days; :func:`geolife_feed` cuts them
+into trips and starts every trip at the same instant so the crowd moves
+together (and, by default, moves each trip into the fleet's area), which is
+what a replay for the controller needs.
 """
 
 from __future__ import annotations
@@ -120,10 +121,81 @@ class ReplayFeed(FixFeed):
         return {"kind": self.name, "source": self.source, "speedup": self.speedup, "fixes": len(self.fixes)}
 
 
-def geolife_feed(root: str | Path, speedup: float = 1.0, users: list[str] | None = None) -> ReplayFeed:
-    """Replay a GeoLife ``Data/`` directory through :mod:`gcs.data.geolife`, users aligned to start together."""
-    from ..data import geolife  # the prediction engineer's reader: one GeoLife parser in the project
+def geolife_trips(root: str | Path, users: list[str] | None = None, gap_s: float = 1200.0) -> Any:
+    """Every GeoLife trip as its own UE ``<user>-<k>``: a user's fixes cut wherever they pause more than ``gap_s``.
 
-    loaded = geolife.load_geolife(root, users=users)
-    traj = loaded[0] if isinstance(loaded, tuple) else loaded
-    return ReplayFeed.from_trajectories(traj, speedup, align=True, source=str(root))
+    The sample's 8 users recorded 209 such trips (median 27 min) over months: a user is a poor unit for a
+    crowd (one person, one trip at a time), a trip is what a UE of a crowd does.
+    """
+    from ..data import geolife  # the prediction engineer's reader: one GeoLife parser in the project
+    from ..data.trajectory import Trajectories
+
+    traj, _ = geolife.load_geolife(root, users=users)
+    ue = np.asarray(traj.ue_id).astype(str)
+    t = np.asarray(traj.t_s, dtype=float)
+    new_user = np.r_[True, ue[1:] != ue[:-1]]  # rows are sorted by (ue, t)
+    cut = new_user | np.r_[True, np.diff(t) > gap_s]
+    trip = np.cumsum(cut) - 1
+    first_of_user = np.maximum.accumulate(np.where(new_user, trip, 0))
+    ids = np.char.add(np.char.add(ue, "-"), (trip - first_of_user).astype(str))
+    return Trajectories.from_arrays(ids, t, traj.lat_deg, traj.lon_deg)
+
+
+def trips_together(
+    trips: Any,
+    centre: tuple[float, float] | None = None,
+    area_m: float = 1000.0,
+    seed: int = 0,
+    n: int | None = None,
+    t0_s: float = 1_700_000_000.0,
+) -> Any:
+    """Start every trip at the same instant ``t0_s``, so the crowd is every trip at once, not whoever was out
+    that day (aligning *users* left on average 4 of 8 present and fewer than 1 inside the sim-3 fence).
+
+    ``centre`` given: each trip is moved, rigidly in local metres, so that its first fix lies at a seeded
+    uniform point of the ``area_m`` square around ``centre``: every UE starts in the fleet's area and keeps
+    its own recorded motion (speed, turns, pauses). ``centre=None`` keeps the recorded places (Beijing,
+    spread over tens of km, so most UEs are outside a 2 km fence). ``n`` draws that many trips (seeded;
+    without repeats while there are enough).
+    """
+    from ..data.trajectory import Trajectories
+    from ..geo import LocalFrame
+
+    rng = np.random.default_rng(seed)
+    groups = list(trips.groups())
+    if n is not None:
+        pick = rng.choice(len(groups), size=n, replace=n > len(groups))
+        groups = [groups[i] for i in pick]
+    ids, t, lat, lon = [], [], [], []
+    for j, (uid, sl) in enumerate(groups):
+        ids.append(np.full(sl.stop - sl.start, f"{uid}#{j}" if n is not None else uid))
+        tt = trips.t_s[sl]
+        t.append(tt - tt[0] + t0_s)
+        lat.append(trips.lat_deg[sl])
+        lon.append(trips.lon_deg[sl])
+    la, lo = np.concatenate(lat), np.concatenate(lon)
+    if centre is not None:
+        src = LocalFrame(float(np.median(la)), float(np.median(lo)))  # one frame for all: two pyproj builds
+        x, y = src.to_xy(la, lo)
+        start = np.cumsum([0] + [len(a) for a in lat[:-1]])
+        size = np.array([len(a) for a in lat])
+        dest = rng.uniform(-area_m / 2, area_m / 2, (len(groups), 2))
+        x = x - np.repeat(x[start] - dest[:, 0], size)
+        y = y - np.repeat(y[start] - dest[:, 1], size)
+        la, lo = LocalFrame(*centre).to_latlon(x, y)
+    return Trajectories.from_arrays(np.concatenate(ids), np.concatenate(t), la, lo)
+
+
+def geolife_feed(
+    root: str | Path,
+    speedup: float = 1.0,
+    users: list[str] | None = None,
+    centre: tuple[float, float] | None = None,
+    area_m: float = 1000.0,
+    seed: int = 0,
+) -> ReplayFeed:
+    """Replay a GeoLife ``Data/`` directory: every trip started together (:func:`trips_together`), re-centred
+    on ``centre`` (the fleet's area) unless it is None."""
+    traj = trips_together(geolife_trips(root, users), centre, area_m, seed)
+    where = "re-centred" if centre is not None else "recorded places"
+    return ReplayFeed.from_trajectories(traj, speedup, source=f"{root} (trips together, {where})")

@@ -47,7 +47,7 @@ from .executor import DryFleet, Executor, Move, View
 from .gate import FeedGate
 from .live import LiveFleet, alt_ok_m
 from .log import FlightLog
-from .predict import predict_window, prepare_model, step_ratio
+from .predict import Prediction, predict_window, prepare_model, step_ratio
 from .safety import MAX_REFUSALS, Role, battery_gate, fence_gate
 from .vehicle import CommandResult
 
@@ -75,6 +75,12 @@ class RunOptions:
     predictor: str | None = None  # override fleet.prediction.model
     on_period: Callable[[dict[str, Any]], None] | None = None  # printer for tables / JSON lines
     handle_signals: bool = True
+    # Dry-run only: collect this much feed time before the initial slot, so the predictors have a full
+    # history from period 1 on (what a live run gets during takeoff). Benches use it.
+    warmup_s: float = 0.0
+    # Bench hook: what to plan on instead of the predictor's output, from the window and the decision
+    # time (``gcs bench value``'s oracles plan on the true future positions). None: the predictor.
+    plan_on: Callable[[Window, float], Prediction] | None = None
 
 
 @dataclass
@@ -121,7 +127,7 @@ class Controller:
         self.collector = Collector(fleet.sample_interval_s, fleet.sample_window_s)
         self.fence = fence_of(fleet.geofence)  # the planner's own (cached) fence: built once per fleet
         self.frame = self.fence.local
-        self.gate = FeedGate(hold_first=not executor.live)
+        self.gate = FeedGate(hold_first=not executor.live, warmup_s=self.opt.warmup_s)
         self._feed_done = asyncio.Event()
         self._progress = asyncio.Event()
         self._stop = asyncio.Event()
@@ -129,7 +135,6 @@ class Controller:
         self.summary = RunSummary()
         self._bg: list[asyncio.Task[None]] = []
         self._refusals: dict[str, int] = {}  # consecutive rejected repositions per vehicle
-        self._last_logged = -math.inf  # feed time of the last sample in a ``ues`` record
 
     @property
     def t_first(self) -> float | None:
@@ -285,6 +290,7 @@ class Controller:
             available=[v.id for v in avail],
             plan_ms=round(plan_s * 1e3, 2),
             uav_positions={v.id: [v.lat, v.lon] for v in avail},
+            uav_battery_pct={v.id: s.battery_pct for v, s in zip(avail, states)},
             **plan.to_dict(),
         )
         moves, sent_home = self._gate(period, plan, {v.id: v for v in avail})
@@ -382,6 +388,7 @@ class Controller:
         for t in tasks:
             t.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
+        self._log_window(self.summary.periods)  # samples of a period cut short (stop, feed end) still count
         try:
             self.summary.exit_results = await asyncio.wait_for(
                 self.ex.exit(self.fleet.exit_action), self.fleet.timeouts.command_s * 2 + 2
@@ -415,10 +422,9 @@ class Controller:
             self.collector.advance(self.collector.clock)
         win = self.collector.window()
         t_now = float(win.t_s[-1])
-        self._log_window(0, win, -math.inf)
+        self._log_window(0)
         await self._period(0, win.last_latlon(), None, t_now)
         self.summary.periods = 0
-        self._last_logged = t_now
         # Decision times are anchored on the feed's first fix, so a live run (which starts planning only
         # once airborne) and a dry-run (which starts at once) decide on the same windows from period 1 on.
         t_first = self.t_first
@@ -457,16 +463,18 @@ class Controller:
         if self.opt.periods is not None and done >= self.opt.periods:
             # the last period has been served for its full length: log its UE positions and stop
             self.collector.advance(boundary)
-            self._log_window(k, self.collector.window(), self._last_logged)
+            self._log_window(k)
             self.stop_reason = self.stop_reason or f"{self.opt.periods} period(s) done"
             return False
         self.gate.mark_boundary(time.monotonic())
         self.collector.advance(boundary)
         win = self.collector.window()
-        self._log_window(k, win, self._last_logged)
+        self._log_window(k)
         self.log.write("fixes", period=k, feed_t=boundary, **self.feed.counter.as_dict())
-        self._last_logged = float(win.t_s[-1]) if win.n_steps else self._last_logged
-        pred = predict_window(self.model, win, self.fleet, self.frame)
+        if self.opt.plan_on is not None:
+            pred = self.opt.plan_on(win, boundary)
+        else:
+            pred = predict_window(self.model, win, self.fleet, self.frame)
         self.log.write(
             "prediction",
             period=k,
@@ -479,14 +487,15 @@ class Controller:
         await self._period(k, pred.predicted_latlon, pred.summary(), boundary)
         return True
 
-    def _log_window(self, period: int, win: Window, since: float) -> None:
-        """The actual UE positions sampled since the last record: what the report measures coverage on."""
-        w = win.since(since)
+    def _log_window(self, period: int) -> None:
+        """Every actual UE position sampled since the last record (all of them, however long the period is
+        against the window): what the report measures coverage on. Full precision: the report re-plans the
+        reactive baseline on these, and a plan on positions rounded to 1 cm can differ from the run's own
+        (UEs on a disk's edge), so `last` would no longer equal reactive."""
+        w = self.collector.drain()
         if w.n_steps == 0:
             return
-        self.log.write(
-            "ues", period=period, t_s=w.t_s, ue_ids=list(w.ue_ids), lat=np.round(w.lat, 7), lon=np.round(w.lon, 7)
-        )
+        self.log.write("ues", period=period, t_s=w.t_s, ue_ids=list(w.ue_ids), lat=w.lat, lon=w.lon)
 
 
 def _cmd(r: CommandResult | None) -> dict[str, Any]:

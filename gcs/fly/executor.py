@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from ..config import Fleet
-from ..energy import battery_energy_j, flight_energy_j, hover_power_w
+from ..energy import period_drain_pct
 from .log import FlightLog
 from .safety import Role
 from .vehicle import CommandResult
@@ -129,8 +129,7 @@ class DryFleet:
         out = {}
         for m in moves:
             a = self.fleet.airframe_of(self.fleet.vehicle(m.uav))
-            used_j = float(flight_energy_j(m.distance_m, a)) + hover_power_w(a) * self.fleet.period_s
-            self.battery[m.uav] = max(0.0, self.battery[m.uav] - 100.0 * used_j / battery_energy_j(a))
+            self.battery[m.uav] = max(0.0, self.battery[m.uav] - period_drain_pct(m.distance_m, a, self.fleet.period_s))
             self.pos[m.uav] = (m.lat, m.lon)
             out[m.uav] = CommandResult(m.uav, "reposition", True, "ASSUMED", 0.0)
         return out

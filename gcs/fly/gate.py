@@ -30,8 +30,9 @@ class FeedGate:
     fixes); otherwise (live) fixes flow freely until the first period opens.
     """
 
-    def __init__(self, hold_first: bool) -> None:
+    def __init__(self, hold_first: bool, warmup_s: float = 0.0) -> None:
         self.hold_t: float | None = None if hold_first else math.inf  # fixes after this wait (None: first fix's t)
+        self.warmup_s = warmup_s  # with hold_first: let this much feed time through before the initial slot
         self.held_t = -math.inf  # feed time of the fix waiting at the gate (-inf: none)
         self.boundary_t = math.inf  # the decision time the controller waits for
         self.boundary_wall: float | None = None  # wall time the fix completing that period arrived
@@ -44,7 +45,7 @@ class FeedGate:
         False means hold it: the caller awaits :meth:`wait_release` and then calls :meth:`passed`.
         """
         if self.hold_t is None:
-            self.hold_t = t
+            self.hold_t = t + self.warmup_s
         if self.t_first is None:
             self.t_first = t
         if t <= self.hold_t:

@@ -26,10 +26,12 @@ from typing import Any
 import numpy as np
 
 from ..config import Fleet, parse_fleet
+from ..energy import period_drain_pct
 from ..errors import InputError
 from ..geo import distance_m
 from ..plan import UavState, plan_period
-from ..plan.placement import serve_ues
+from ..plan.period import fence_of
+from ..plan.placement import RADIUS_RTOL, serve_ues
 from ..plan.radio import coverage_radius_m
 from .log import LogContents
 
@@ -85,11 +87,139 @@ def coverage_of(ue_latlon: np.ndarray, uav_latlon: np.ndarray, fleet: Fleet, rad
         return math.nan
     if len(uav_latlon) == 0:
         return 0.0
-    frame = fleet.geofence.fence().local
+    frame = fence_of(fleet.geofence).local  # cached: building a pyproj frame per sample cost 30 ms
     xy = frame.points_xy(ue_latlon[:, 0], ue_latlon[:, 1])
     cxy = frame.points_xy(uav_latlon[:, 0], uav_latlon[:, 1])
     serving = serve_ues(xy, cxy, radius_m, fleet.placement.capacity_users)
     return float(np.count_nonzero(serving >= 0) / len(ue_latlon))
+
+
+def _ue_xy(ues: UeSeries, fleet: Fleet) -> np.ndarray:
+    """(N, S, 2) local metres of every logged UE sample (NaN when absent)."""
+    frame = fence_of(fleet.geofence).local
+    out = np.full(ues.lat.shape + (2,), np.nan)
+    ok = np.isfinite(ues.lat) & np.isfinite(ues.lon)
+    if ok.any():
+        out[ok] = frame.points_xy(ues.lat[ok], ues.lon[ok])
+    return out
+
+
+SUBSET_MAX_UAVS = 10
+
+
+def served_count(within: np.ndarray, capacity: int) -> np.ndarray:
+    """Most UEs servable at once, per sample: ``within`` is (N, S, K), UE i in range of UAV-BS k at sample s.
+
+    Max-flow min-cut for this b-matching (source -> UAV-BS [capacity] -> UE in range -> sink [1]): a cut
+    takes a set A of UAV-BSs (cost ``capacity`` each) and every UE in range of one outside A (cost 1), so
+
+        served = min over A of  capacity * |A|  +  #{UEs in range of some UAV-BS not in A}.
+
+    Exact, vectorised over samples, and the same count as :func:`gcs.plan.placement.serve_ues`' max-flow;
+    it enumerates the 2^K subsets, so it is for few UAV-BSs (K <= :data:`SUBSET_MAX_UAVS`).
+    """
+    n, s_count, k = within.shape
+    if k > SUBSET_MAX_UAVS:
+        raise ValueError(f"served_count enumerates 2^K subsets: K = {k} > {SUBSET_MAX_UAVS}")
+    if k == 0 or n == 0:
+        return np.zeros(s_count, dtype=int)
+    mask = (within * (1 << np.arange(k))).sum(axis=2)  # (N, S) bitmask of the UAV-BSs in range
+    best = np.full(s_count, np.iinfo(np.int64).max)
+    for a in range(1 << k):
+        outside = (mask & ~a) != 0  # in range of some UAV-BS not in A
+        best = np.minimum(best, capacity * bin(a).count("1") + outside.sum(axis=0))
+    return best
+
+
+def served_fraction(ue_xy: np.ndarray, centers_xy: np.ndarray, radius_m: float, capacity: int) -> np.ndarray:
+    """Fraction of present UEs served at each sample: ``ue_xy`` is (N, S, 2) (NaN = absent), the UAV-BSs at
+    ``centers_xy`` (K, 2) for all S samples; within the radius, at most ``capacity`` UEs per UAV-BS,
+    maximised fleet-wide (:func:`served_count`). NaN where no UE is present.
+    """
+    n, s_count = ue_xy.shape[:2]
+    n_present = np.isfinite(ue_xy[..., 0]).sum(axis=0)
+    served = np.zeros(s_count)
+    ctr = np.asarray(centers_xy, dtype=float).reshape(-1, 2)
+    if len(ctr) and n:
+        for a in range(0, s_count, 256):  # bounded memory: N x 256 x K at a time
+            sl = slice(a, min(a + 256, s_count))
+            if len(ctr) > SUBSET_MAX_UAVS:  # many UAV-BSs: the planner's max-flow, sample by sample
+                for k in range(sl.start, sl.stop):
+                    pts = ue_xy[np.isfinite(ue_xy[:, k, 0]), k]
+                    served[k] = np.count_nonzero(serve_ues(pts, ctr, radius_m, capacity) >= 0)
+                continue
+            d = np.hypot(ue_xy[:, sl, None, 0] - ctr[:, 0], ue_xy[:, sl, None, 1] - ctr[:, 1])  # (N, s, K)
+            served[sl] = served_count(d <= radius_m * (1.0 + RADIUS_RTOL), capacity)  # NaN (absent) is False
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n_present > 0, served / np.maximum(n_present, 1), np.nan)
+
+
+@dataclass
+class Arm:
+    """Where one arm's UAV-BSs serve: from decision time ``t_s[j]`` on, at ``targets[j]`` ((K, 2) lat/lon)."""
+
+    t_s: list[float] = field(default_factory=list)
+    targets: list[np.ndarray] = field(default_factory=list)
+    distance_m: float = 0.0
+    energy_j: float = 0.0
+
+    def coverage(self, ues: UeSeries, ue_xy: np.ndarray, fleet: Fleet, radius_m: float) -> np.ndarray:
+        """Coverage at every logged sample (NaN before the first decision): each sample is served by the
+        targets of the last decision at or before it."""
+        out = np.full(ues.t_s.size, np.nan)
+        frame = fence_of(fleet.geofence).local
+        for j, t in enumerate(self.t_s):
+            t_end = self.t_s[j + 1] if j + 1 < len(self.t_s) else math.inf
+            sel = np.flatnonzero((ues.t_s >= t - 1e-9) & (ues.t_s < t_end - 1e-9))
+            if sel.size == 0:
+                continue
+            tg = self.targets[j]
+            cxy = frame.points_xy(tg[:, 0], tg[:, 1]) if len(tg) else np.zeros((0, 2))
+            out[sel] = served_fraction(ue_xy[:, sel], cxy, radius_m, fleet.placement.capacity_users)
+        return out
+
+
+def reactive_arm(plans: list[dict[str, Any]], ues: UeSeries, fleet: Fleet) -> tuple[Arm, list[float]]:
+    """The reactive baseline: at every decision the same planner on the UEs' *actual current* positions, with
+    the same available UAV-BSs, starting from the baseline's own previous targets, its battery drained by the
+    same model as the dry-run executor's (:func:`gcs.energy.period_drain_pct`) from the charge the plan record
+    gives (100 % if the log has none). Returns the arm and each decision's planned distance."""
+    arm = Arm()
+    pos: dict[str, tuple[float, float]] = {}
+    battery: dict[str, float] = {}
+    dist_per_plan: list[float] = []
+    for p in plans:
+        t = float(p["feed_t"])
+        k = ues.index_at_or_before(t)
+        if k < 0:
+            dist_per_plan.append(math.nan)
+            continue
+        avail = p.get("available") or []
+        start_pos = p.get("uav_positions") or {}
+        start_pct = p.get("uav_battery_pct") or {}
+        states = []
+        for vid in avail:
+            v = fleet.vehicle(vid)
+            lat, lon = pos.get(vid, tuple(start_pos.get(vid, (v.home.lat, v.home.lon))))
+            pct = battery.setdefault(vid, float(start_pct.get(vid, 100.0)))
+            states.append(UavState(vid, float(lat), float(lon), v.home.lat, v.home.lon, pct))
+        if not states:
+            arm.t_s.append(t)
+            arm.targets.append(np.zeros((0, 2)))
+            dist_per_plan.append(0.0)
+            continue
+        plan = plan_period(ues.at(k), states, fleet)
+        for pr in plan.pairs:
+            tg = plan.targets[pr.target]
+            pos[pr.uav] = (tg.lat, tg.lon)
+            a = fleet.airframe_of(fleet.vehicle(pr.uav))
+            battery[pr.uav] = max(0.0, battery[pr.uav] - period_drain_pct(pr.distance_m, a, fleet.period_s))
+        arm.distance_m += plan.total_distance_m
+        arm.energy_j += plan.total_energy_j
+        arm.t_s.append(t)
+        arm.targets.append(np.array([pos[v] for v in avail if v in pos]).reshape(-1, 2))
+        dist_per_plan.append(plan.total_distance_m)
+    return arm, dist_per_plan
 
 
 @dataclass
@@ -107,6 +237,7 @@ class Report:
     coverage_planned: list[float] = field(default_factory=list)
     coverage_flown: list[float | None] = field(default_factory=list)
     coverage_reactive: list[float] = field(default_factory=list)
+    sample_period: list[int] = field(default_factory=list)  # the period (0: initial slot) each sample is in
     per_period: list[dict[str, Any]] = field(default_factory=list)
     fixes: dict[str, Any] = field(default_factory=dict)
     safety: dict[str, int] = field(default_factory=dict)
@@ -116,9 +247,17 @@ class Report:
     end_reason: str = ""
 
     @staticmethod
-    def _mean(v: list) -> float | None:
+    def _mean(v: list[Any]) -> float | None:
         a = np.array([x for x in v if x is not None and np.isfinite(x)], dtype=float)
         return float(a.mean()) if a.size else None
+
+    def mean_over(self, series: list[Any], initial: bool = False) -> float | None:
+        """Mean of a per-sample series over the periods after the initial slot (``initial``: over the slot).
+
+        The initial slot is planned on the current positions in both arms (there is no history to predict
+        from yet), so it is reported apart: averaging it in would dilute every difference.
+        """
+        return self._mean([x for x, p in zip(series, self.sample_period) if (p == 0) == initial])
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -133,14 +272,21 @@ class Report:
                 "distance_m": self.commanded_distance_m,
                 "energy_j": self.commanded_energy_j,
                 "flown_distance_m": self.flown_distance_m,
-                "mean_coverage_planned": self._mean(self.coverage_planned),
-                "mean_coverage_flown": self._mean(self.coverage_flown),
+                "mean_coverage_planned": self.mean_over(self.coverage_planned),
+                "mean_coverage_flown": self.mean_over(self.coverage_flown),
             },
             "reactive": {
                 "distance_m": self.baseline_distance_m,
                 "energy_j": self.baseline_energy_j,
-                "mean_coverage": self._mean(self.coverage_reactive),
+                "mean_coverage": self.mean_over(self.coverage_reactive),
             },
+            "initial_slot": {
+                "samples": self.sample_period.count(0),
+                "coverage_planned": self.mean_over(self.coverage_planned, initial=True),
+                "coverage_flown": self.mean_over(self.coverage_flown, initial=True),
+                "coverage_reactive": self.mean_over(self.coverage_reactive, initial=True),
+            },
+            "samples": len(self.t_s),
             "per_period": self.per_period,
             "coverage_over_time": {
                 "t_s": self.t_s,
@@ -180,9 +326,36 @@ def _flown(contents: LogContents) -> tuple[dict[str, list[tuple[float, float, fl
     return tracks, total
 
 
-def build_report(contents: LogContents) -> Report:
-    """Every number of ``gcs report`` from the records of one flight log."""
-    fleet = _fleet_of(contents)
+def predictive_arm(plans: list[dict[str, Any]], contents: LogContents) -> tuple[Arm, dict[int, list[dict[str, Any]]]]:
+    """The run's own arm: the legs commanded (after the gates) and the target each UAV-BS holds from each
+    decision on (a vehicle sent home or lost stops serving at its target). Also the commands by period."""
+    arm = Arm()
+    held: dict[str, tuple[float, float]] = {}
+    by_period: dict[int, list[dict[str, Any]]] = {}
+    for c in contents.of("command"):
+        if c.get("cmd") == "reposition":
+            by_period.setdefault(int(c["period"]), []).append(c)
+    for p in plans:
+        for c in by_period.get(int(p["period"]), []):
+            if c.get("ok"):
+                held[c["uav"]] = (float(c["lat"]), float(c["lon"]))
+                arm.distance_m += float(c.get("distance_m") or 0.0)
+                arm.energy_j += float(c.get("energy_j") or 0.0)
+        for vid in list(held):
+            if vid not in (p.get("available") or []):
+                held.pop(vid)
+        arm.t_s.append(float(p["feed_t"]))
+        arm.targets.append(np.array(list(held.values())).reshape(-1, 2))
+    return arm, by_period
+
+
+def build_report(contents: LogContents, fleet: Fleet | None = None) -> Report:
+    """Every number of ``gcs report`` from the records of one flight log.
+
+    ``fleet`` scores with another fleet than the one the log started with (a bench whose scheme planned
+    with changed placement settings is still scored with the real capacity).
+    """
+    fleet = fleet or _fleet_of(contents)
     start = contents.first("start") or {}
     radius = coverage_radius_m(fleet.altitude_m, fleet.placement)
     ues = ue_series(contents)
@@ -190,66 +363,9 @@ def build_report(contents: LogContents) -> Report:
     plans = [p for p in plans if p.get("targets") is not None]
     if not plans:
         raise InputError("flight log has no 'plan' records: the run never planned a period")
-    cmds = [c for c in contents.of("command") if c.get("cmd") == "reposition"]
 
-    # Predictive: legs commanded (after the gates) and the target each UAV-BS holds from each decision on.
-    decisions: list[tuple[float, dict[str, tuple[float, float]]]] = []
-    held: dict[str, tuple[float, float]] = {}
-    dist = energy = 0.0
-    by_period: dict[int, list[dict]] = {}
-    for c in cmds:
-        by_period.setdefault(int(c["period"]), []).append(c)
-    for p in plans:
-        for c in by_period.get(int(p["period"]), []):
-            if c.get("ok"):
-                held[c["uav"]] = (float(c["lat"]), float(c["lon"]))
-                dist += float(c.get("distance_m") or 0.0)
-                energy += float(c.get("energy_j") or 0.0)
-        for vid in list(held):  # a vehicle sent home or lost stops serving at its target
-            if vid not in (p.get("available") or []):
-                held.pop(vid)
-        decisions.append((float(p["feed_t"]), dict(held)))
-
-    # Reactive baseline: the same planner on the actual positions at each decision time.
-    base_targets: list[tuple[float, np.ndarray]] = []
-    base_pos: dict[str, tuple[float, float]] = {}
-    b_dist = b_energy = 0.0
-    per_period = []
-    for p in plans:
-        t = float(p["feed_t"])
-        k = ues.index_at_or_before(t)
-        if k < 0:
-            continue
-        now = ues.at(k)
-        avail = p.get("available") or []
-        start_pos = p.get("uav_positions") or {}
-        states = []
-        for vid in avail:
-            v = fleet.vehicle(vid)
-            lat, lon = base_pos.get(vid, tuple(start_pos.get(vid, (v.home.lat, v.home.lon))))
-            states.append(UavState(vid, float(lat), float(lon), v.home.lat, v.home.lon, 100.0))
-        if not states:
-            base_targets.append((t, np.zeros((0, 2))))
-            continue
-        plan = plan_period(now, states, fleet)
-        for pr in plan.pairs:
-            tg = plan.targets[pr.target]
-            base_pos[pr.uav] = (tg.lat, tg.lon)
-        b_dist += plan.total_distance_m
-        b_energy += plan.total_energy_j
-        base_targets.append((t, np.array([base_pos[v] for v in avail if v in base_pos]).reshape(-1, 2)))
-        per_period.append(
-            {
-                "period": int(p["period"]),
-                "feed_t": t,
-                "predicted_coverage_of_plan": p.get("coverage_ratio"),
-                "predictive_distance_m": sum(
-                    float(c.get("distance_m") or 0) for c in by_period.get(int(p["period"]), []) if c.get("ok")
-                ),
-                "reactive_distance_m": plan.total_distance_m,
-            }
-        )
-
+    pred, by_period = predictive_arm(plans, contents)
+    base, base_dist = reactive_arm(plans, ues, fleet)
     tracks, flown = _flown(contents)
     live = start.get("mode") == "live"
     out = Report(
@@ -257,47 +373,56 @@ def build_report(contents: LogContents) -> Report:
         periods=len(plans) - 1,
         n_ues=len(ues.ue_ids),
         radius_m=radius,
-        commanded_distance_m=dist,
-        commanded_energy_j=energy,
+        commanded_distance_m=pred.distance_m,
+        commanded_energy_j=pred.energy_j,
         flown_distance_m=flown if live else None,
-        baseline_distance_m=b_dist,
-        baseline_energy_j=b_energy,
-        per_period=per_period,
+        baseline_distance_m=base.distance_m,
+        baseline_energy_j=base.energy_j,
     )
-    t_first = decisions[0][0]
-    for k in range(ues.t_s.size):
-        t = float(ues.t_s[k])
-        if t < t_first:
-            continue
-        ue_now = ues.at(k)
-        j = max(i for i, d in enumerate(decisions) if d[0] <= t + 1e-9)
-        tgt = np.array(list(decisions[j][1].values())).reshape(-1, 2)
-        out.t_s.append(t)
-        out.coverage_planned.append(coverage_of(ue_now, tgt, fleet, radius))
-        jb = (
-            max(i for i, d in enumerate(base_targets) if d[0] <= t + 1e-9)
-            if base_targets and base_targets[0][0] <= t + 1e-9
-            else None
-        )
-        out.coverage_reactive.append(
-            coverage_of(ue_now, base_targets[jb][1], fleet, radius) if jb is not None else math.nan
-        )
-        if live:
+    # Every logged sample from the first decision on, on the actual positions.
+    ue_xy = _ue_xy(ues, fleet)
+    scored = ues.t_s >= pred.t_s[0] - 1e-9
+    cov_p = pred.coverage(ues, ue_xy, fleet, radius)
+    cov_r = base.coverage(ues, ue_xy, fleet, radius)
+    out.t_s = [float(t) for t in ues.t_s[scored]]
+    out.coverage_planned = [float(x) for x in cov_p[scored]]
+    out.coverage_reactive = [float(x) for x in cov_r[scored]]
+    decision_t = np.array(pred.t_s)
+    out.sample_period = [
+        int(plans[int(np.searchsorted(decision_t, t + 1e-9, side="right") - 1)]["period"]) for t in out.t_s
+    ]
+    if live:
+        for t in out.t_s:
+            k = ues.index_at_or_before(t)
             pos = []
             for tr in tracks.values():
                 before = [x for x in tr if x[0] <= t + 1e-9]
                 if before:
                     pos.append(before[-1][1:])
-            out.coverage_flown.append(coverage_of(ue_now, np.array(pos).reshape(-1, 2), fleet, radius))
+            out.coverage_flown.append(coverage_of(ues.at(k), np.array(pos).reshape(-1, 2), fleet, radius))
     # Per-period mean coverage, predictive vs reactive.
     tt = np.array(out.t_s)
-    for i, pp in enumerate(out.per_period):
-        t_end = out.per_period[i + 1]["feed_t"] if i + 1 < len(out.per_period) else math.inf
-        sel = (tt >= pp["feed_t"] - 1e-9) & (tt < t_end - 1e-9)
-        pp["coverage_planned"] = Report._mean([out.coverage_planned[j] for j in np.flatnonzero(sel)])
-        pp["coverage_reactive"] = Report._mean([out.coverage_reactive[j] for j in np.flatnonzero(sel)])
+    for i, p in enumerate(plans):
+        t = float(p["feed_t"])
+        if ues.index_at_or_before(t) < 0:
+            continue
+        t_end = float(plans[i + 1]["feed_t"]) if i + 1 < len(plans) else math.inf
+        sel = np.flatnonzero((tt >= t - 1e-9) & (tt < t_end - 1e-9))
+        pp: dict[str, Any] = {
+            "period": int(p["period"]),
+            "feed_t": t,
+            "samples": int(sel.size),
+            "predicted_coverage_of_plan": p.get("coverage_ratio"),
+            "predictive_distance_m": sum(
+                float(c.get("distance_m") or 0) for c in by_period.get(int(p["period"]), []) if c.get("ok")
+            ),
+            "reactive_distance_m": base_dist[i],
+            "coverage_planned": Report._mean([out.coverage_planned[j] for j in sel]),
+            "coverage_reactive": Report._mean([out.coverage_reactive[j] for j in sel]),
+        }
         if live:
-            pp["coverage_flown"] = Report._mean([out.coverage_flown[j] for j in np.flatnonzero(sel)])
+            pp["coverage_flown"] = Report._mean([out.coverage_flown[j] for j in sel])
+        out.per_period.append(pp)
     final = [r for r in contents.of("fixes") if r.get("final")] or contents.of("fixes")
     if final:
         out.fixes = {k: final[-1].get(k) for k in ("received", "accepted", "dropped")}
@@ -327,6 +452,11 @@ def format_report(r: Report) -> str:
     ]
     if r.mode == "live":
         lines.append(f"  {'mean coverage (flown)':<28} {pct(pc['mean_coverage_flown']):>12}")
+    ini = d["initial_slot"]
+    lines.append(
+        f"  {'initial slot (shared)':<28} {pct(ini['coverage_planned']):>12} {pct(ini['coverage_reactive']):>12}"
+        f"   ({ini['samples']} of {d['samples']} samples, not in the means above)"
+    )
     lines += [
         f"  {'reposition distance':<28} {pc['distance_m']:>10.0f} m {rc['distance_m']:>10.0f} m",
         f"  {'reposition energy':<28} {pc['energy_j'] / 1e3:>9.1f} kJ {rc['energy_j'] / 1e3:>9.1f} kJ",

@@ -114,4 +114,7 @@ def test_report_by_hand():
     assert r.coverage_reactive == pytest.approx([1.0, 0.5, 0.5])
     assert r.per_period[0]["coverage_planned"] == pytest.approx(1.0)
     assert r.per_period[1]["coverage_planned"] == pytest.approx(0.5)
-    assert r.complete and r.to_dict()["predictive"]["mean_coverage_planned"] == pytest.approx(2 / 3)
+    # the initial slot (t=0, planned on current positions in both arms) is reported apart, not averaged in
+    d = r.to_dict()
+    assert r.complete and d["predictive"]["mean_coverage_planned"] == pytest.approx(0.5)
+    assert d["initial_slot"]["samples"] == 1 and d["initial_slot"]["coverage_planned"] == pytest.approx(1.0)

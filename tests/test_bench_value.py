@@ -1,0 +1,63 @@
+"""`gcs bench value --quick`: properties that hold whatever the tuning (issue 12's instrument)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from gcs.data.synthetic import generate
+
+
+def test_bench_value_quick_properties():
+    out = subprocess.run(
+        [sys.executable, "-m", "gcs.cli", "bench", "value", "--quick", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
+    res = json.loads(out.stdout)["results"]["walkers"]["60"]
+    crowds = res["reactive"]["crowds"]
+    assert crowds == 3
+    # `last` plans on exactly the reactive inputs with the same battery model: not a point apart, in any crowd
+    assert res["last"]["delta_pt"] == 0.0 and res["last"]["wins"] == res["last"]["losses"] == 0
+    assert res["reactive"]["delta_pt"] == 0.0
+    # headroom is a fraction of the whole-period oracle's delta, by construction
+    assert res["oracle-whole"]["headroom"] == 1.0 and res["reactive"]["headroom"] == 0.0
+    assert res["cv"]["headroom"] == res["cv"]["delta_pt"] / res["oracle-whole"]["delta_pt"]
+    # knowing the future pays on coherent walkers, and planning for the whole period beats its mid-point
+    assert res["oracle-mid"]["delta_pt"] > 0.0
+    assert res["oracle-whole"]["delta_pt"] >= res["oracle-mid"]["delta_pt"]
+    assert 0.0 < res["reactive"]["coverage"] < 1.0
+
+
+def test_coherent_kinds_are_seeded_and_stable_across_durations():
+    for kind in ("group_walker", "group_vehicle", "egress"):
+        short = generate(40, 600.0, seed=4, mix=((kind, 1.0),))
+        long = generate(40, 1800.0, seed=4, mix=((kind, 1.0),))
+        keep = np.isin(long.t_s, short.t_s)
+        assert np.array_equal(long.lat_deg[keep], short.lat_deg) and np.array_equal(long.lon_deg[keep], short.lon_deg)
+        other = generate(40, 600.0, seed=5, mix=((kind, 1.0),))
+        assert not np.array_equal(other.lat_deg, short.lat_deg)
+
+
+def test_walker_groups_move_together():
+    """Members of a group stay within about the group's spread of each other while the group walks 1-3 m/s."""
+    from gcs.geo import LocalFrame
+
+    tr = generate(30, 1200.0, seed=1, mix=(("group_walker", 1.0),), noise_m=0.0)
+    f = LocalFrame(39.9845, 116.3160)
+    x, y = f.to_xy(tr.lat_deg, tr.lon_deg)
+    steps = 401
+    xy = np.stack([x, y], -1).reshape(30, steps, 2)  # rows are sorted by (ue, t)
+    # the 30 UEs form 1-3 groups; a UE's nearest neighbour over the run stays close (same group)
+    d = np.hypot(*(xy[:, None] - xy[None]).transpose(3, 0, 1, 2))  # (30, 30, steps)
+    np.fill_diagonal(d[..., 0], np.inf)
+    nearest = d[..., 0].argmin(axis=1)
+    apart = d[np.arange(30), nearest].max(axis=1)
+    assert apart.max() < 2 * 30.0 + 20.0  # two places in a 30 m disk, plus the wobble
+    speed = np.hypot(*np.diff(xy.mean(axis=0), axis=0).T) / 3.0
+    assert 0.3 < np.median(speed[speed > 0.05]) < 3.1
