@@ -46,10 +46,10 @@ class Scheme:
 
     ``predictor``: ``prediction.model`` (``None``: the reactive baseline itself, scored by the report
     from any run, nothing extra to run); ``fleet``: nested fleet-file overrides merged into the bench
-    fleet (e.g. ``{"prediction": {"lead_s": 30}}``); ``oracle``: ``"mid"`` plans on every UE's true
-    position at mid-period, ``"whole"`` on its true positions at ``oracle_points`` instants across
-    the period, with each UAV-BS's capacity multiplied by that many points (so it still counts users
-    served at once, averaged over the period). Oracles are upper bounds, not deployable schemes.
+    fleet (e.g. ``{"prediction": {"planner": "midpoint"}}``); ``oracle``: ``"mid"`` plans on every UE's
+    true position at mid-period, ``"whole"`` on its true positions at ``oracle_points`` instants across
+    the period through the planner's whole-period placement (each UAV-BS placed for the mean over the
+    samples of the users it serves *at once*). Oracles are upper bounds, not deployable schemes.
     """
 
     name: str
@@ -158,11 +158,7 @@ def _parse(text: str) -> Any:
 def scheme_fleet(setup: Setup, period_s: float, scheme: Scheme) -> tuple[Any, Any]:
     """(fleet the scheme plans with, fleet every arm is scored with)."""
     base = fleet_dict(setup, period_s)
-    over: dict[str, Any] = dict(scheme.fleet)
-    if scheme.oracle == "whole":  # capacity x points: users served at once, averaged over the period
-        rate = base["placement"]["min_rate_hz"] / scheme.oracle_points
-        over = _merge(over, {"placement": {"min_rate_hz": rate}})
-    return _parse(json.dumps(_merge(base, over), sort_keys=True)), _parse(json.dumps(base, sort_keys=True))
+    return _parse(json.dumps(_merge(base, scheme.fleet), sort_keys=True)), _parse(json.dumps(base, sort_keys=True))
 
 
 # ---------------------------------------------------------------------------- crowds
@@ -257,9 +253,8 @@ def oracle_positions(crowd: Crowd, scheme: Scheme, period_s: float) -> Callable[
         cur = np.column_stack([w.lat[:, -1], w.lon[:, -1]]) if w.n_ues else np.zeros((0, 2))
         fut = crowd.at(w.ue_ids, t_decide + offsets)  # (N, m, 2)
         fut = np.where(np.isfinite(fut), fut, cur[:, None, :])  # a UE whose data ends stays where it was
-        pts = fut.reshape(-1, 2)
-        ids = tuple(u for u in w.ue_ids for _ in offsets)
-        return Prediction(ids, cur, pts, float(offsets[len(offsets) // 2]), 0.0)
+        pts = fut[:, 0] if scheme.oracle == "mid" else fut  # (N, 2) one point, or (N, m, 2): the planner's samples
+        return Prediction(w.ue_ids, cur, pts, float(offsets[len(offsets) // 2]), 0.0)
 
     return plan_on
 
