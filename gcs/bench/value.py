@@ -62,12 +62,17 @@ class Scheme:
 
 #: Every scheme the bench knows, in print order. New planners add themselves here (a name and the
 #: fleet-file overrides that select them), and ``--schemes`` picks among them.
+MIDPOINT: dict[str, Any] = {"prediction": {"planner": "midpoint", "guard": False}}  # the paper's design
+GUARDED: dict[str, Any] = {"prediction": {"planner": "whole_period", "guard": True}}  # the fleet default
+
 SCHEMES: list[Scheme] = [
     Scheme("reactive", help="re-plan on the current positions (the baseline every delta is against)"),
-    Scheme("last", "last", help="predict: last position (plans on exactly the reactive inputs: delta 0)"),
-    Scheme("cv", "cv", help="predict: constant velocity (last 10 steps), mid-period point"),
-    Scheme("kalman", "kalman", help="predict: constant-velocity Kalman filter, mid-period point"),
-    Scheme("esn", "esn", help="predict: the shipped synthetic-trained ESN, mid-period point"),
+    Scheme("last", "last", MIDPOINT, help="predict: last position (plans on exactly the reactive inputs: delta 0)"),
+    Scheme("cv", "cv", MIDPOINT, help="predict: constant velocity (last 10 steps), mid-period point"),
+    Scheme("kalman", "kalman", MIDPOINT, help="predict: constant-velocity Kalman filter, mid-period point"),
+    Scheme("esn", "esn", MIDPOINT, help="predict: the shipped synthetic-trained ESN, mid-period point"),
+    Scheme("cv-guarded", "cv", GUARDED, help="constant velocity, whole-period placement, guarded (fleet default)"),
+    Scheme("esn-guarded", "esn", GUARDED, help="the shipped ESN, whole-period placement, guarded (fleet default)"),
     Scheme("oracle-mid", "last", oracle="mid", help="upper bound: the true position at mid-period"),
     Scheme("oracle-whole", "last", oracle="whole", help="upper bound: 10 true positions per UE across the period"),
 ]
@@ -107,12 +112,12 @@ SCENARIOS: list[Scenario] = [
 class Setup:
     """The bench fleet and run lengths (the sim-3 fleet's fence, altitude, radio and lambda/tau)."""
 
-    n_ues: int = 100
+    n_ues: int = 80
     n_uavs: int = 3
     warmup_s: float = 900.0  # tau: the predictors get a full window before the initial slot
-    scored_s: float = 1200.0  # periods per T: round(scored_s / T), clipped to [min_periods, max_periods]
+    scored_s: float = 900.0  # periods per T: round(scored_s / T), clipped to [min_periods, max_periods]
     min_periods: int = 4
-    max_periods: int = 8
+    max_periods: int = 6
     battery_wh: float = 600.0  # enough that no UAV-BS runs out: the bench measures placement
 
     def periods(self, period_s: float) -> int:
@@ -259,17 +264,33 @@ def oracle_positions(crowd: Crowd, scheme: Scheme, period_s: float) -> Callable[
     return plan_on
 
 
-def run_scheme(crowd: Crowd, scheme: Scheme, setup: Setup, period_s: float) -> dict[str, float]:
+def _memory_log() -> Any:
+    """An in-memory flight log that keeps records as written: converting every logged numpy array to JSON-safe
+    lists costs a tenth of a bench run, and the report reads arrays as well as lists."""
+    from gcs.fly.log import FlightLog
+
+    class MemoryLog(FlightLog):
+        def write(self, type_: str, **fields: Any) -> dict[str, Any]:
+            rec = {"type": type_, "wall_t": 0.0, **fields}
+            self.records.append(rec)
+            return rec
+
+    return MemoryLog(None)
+
+
+def run_scheme(
+    crowd: Crowd, scheme: Scheme, setup: Setup, period_s: float, reactive_cache: dict[str, Any] | None = None
+) -> dict[str, float]:
     """One dry run of the controller for one scheme on one crowd; the report's numbers."""
     from gcs.feed.replay import ReplayFeed
     from gcs.fly.controller import Controller, DryFleet, RunOptions, run
-    from gcs.fly.log import FlightLog, LogContents
+    from gcs.fly.log import LogContents
     from gcs.fly.report import build_report
 
     fleet, score_fleet = scheme_fleet(setup, period_s, scheme)
     t_end = crowd.grid_t0 + setup.duration_s(period_s)
     fixes = [f for f in crowd.fixes if f.t <= t_end]
-    log = FlightLog(None)
+    log = _memory_log()
     opts = RunOptions(
         periods=setup.periods(period_s),
         predictor=scheme.predictor,
@@ -278,7 +299,7 @@ def run_scheme(crowd: Crowd, scheme: Scheme, setup: Setup, period_s: float) -> d
         plan_on=oracle_positions(crowd, scheme, period_s) if scheme.oracle else None,
     )
     run(Controller(fleet, ReplayFeed(fixes, math.inf, source="bench"), DryFleet(fleet, log), log, opts))
-    rep = build_report(LogContents(log.records), fleet=score_fleet).to_dict()
+    rep = build_report(LogContents(log.records), fleet=score_fleet, reactive_cache=reactive_cache).to_dict()
     return {
         "coverage": float(rep["predictive"]["mean_coverage_planned"]),
         "reactive": float(rep["reactive"]["mean_coverage"]),
@@ -296,8 +317,9 @@ def run_crowd(task: tuple[Scenario, int, tuple[float, ...], Setup, tuple[Scheme,
     for period_s in periods:
         out: dict[str, dict[str, float]] = {}
         runs = [s for s in schemes if s.predictor is not None] or [Scheme("last", "last")]
+        cache: dict[str, Any] = {}  # same crowd, same T: the reactive arm is planned once
         for s in runs:
-            out[s.name] = run_scheme(crowd, s, setup, period_s)
+            out[s.name] = run_scheme(crowd, s, setup, period_s, cache)
         ref = out[runs[0].name]
         if any(s.predictor is None for s in schemes):  # the reactive arm, as every report scores it
             out["reactive"] = {"coverage": ref["reactive"], "reactive": ref["reactive"]}
@@ -349,7 +371,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--period-s", default="30,60,120,300", help="comma-separated periods T in seconds")
     p.add_argument("--crowds", type=int, default=10, help="crowds (seeds) per scenario and T (default 10)")
     p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
-    p.add_argument("--ues", type=int, default=100, help="UEs per crowd (default 100)")
+    p.add_argument("--ues", type=int, default=80, help="UEs per crowd (default 80)")
     p.add_argument("--geolife", metavar="DIR", default=None, help="GeoLife Data/ directory: adds the geolife scenario")
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--quick", action="store_true", help="a smoke run: walkers, T = 60 s, 3 crowds, no ESN/Kalman")

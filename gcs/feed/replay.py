@@ -121,16 +121,14 @@ class ReplayFeed(FixFeed):
         return {"kind": self.name, "source": self.source, "speedup": self.speedup, "fixes": len(self.fixes)}
 
 
-def geolife_trips(root: str | Path, users: list[str] | None = None, gap_s: float = 1200.0) -> Any:
-    """Every GeoLife trip as its own UE ``<user>-<k>``: a user's fixes cut wherever they pause more than ``gap_s``.
+def split_trips(traj: Any, gap_s: float = 1200.0) -> Any:
+    """Every trip as its own UE ``<user>-<k>``: a user's fixes cut wherever they pause more than ``gap_s``.
 
-    The sample's 8 users recorded 209 such trips (median 27 min) over months: a user is a poor unit for a
-    crowd (one person, one trip at a time), a trip is what a UE of a crowd does.
+    A GeoLife user is a poor unit for a crowd (one person, one trip at a time, over months); a trip is
+    what a UE of a crowd does. The sample's 8 users make 209 trips (median 27 min).
     """
-    from ..data import geolife  # the prediction engineer's reader: one GeoLife parser in the project
     from ..data.trajectory import Trajectories
 
-    traj, _ = geolife.load_geolife(root, users=users)
     ue = np.asarray(traj.ue_id).astype(str)
     t = np.asarray(traj.t_s, dtype=float)
     new_user = np.r_[True, ue[1:] != ue[:-1]]  # rows are sorted by (ue, t)
@@ -139,6 +137,14 @@ def geolife_trips(root: str | Path, users: list[str] | None = None, gap_s: float
     first_of_user = np.maximum.accumulate(np.where(new_user, trip, 0))
     ids = np.char.add(np.char.add(ue, "-"), (trip - first_of_user).astype(str))
     return Trajectories.from_arrays(ids, t, traj.lat_deg, traj.lon_deg)
+
+
+def geolife_trips(root: str | Path, users: list[str] | None = None, gap_s: float = 1200.0) -> Any:
+    """The trips (:func:`split_trips`) of a GeoLife ``Data/`` directory."""
+    from ..data import geolife  # the prediction engineer's reader: one GeoLife parser in the project
+
+    traj, _ = geolife.load_geolife(root, users=users)
+    return split_trips(traj, gap_s)
 
 
 def trips_together(

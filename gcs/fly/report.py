@@ -19,6 +19,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -349,11 +350,25 @@ def predictive_arm(plans: list[dict[str, Any]], contents: LogContents) -> tuple[
     return arm, by_period
 
 
-def build_report(contents: LogContents, fleet: Fleet | None = None) -> Report:
+def _reactive_key(plans: list[dict[str, Any]]) -> str:
+    """What the reactive arm depends on besides the UE samples: decision times, who is available, and where
+    and how charged each vehicle was when first seen (later positions are the baseline's own)."""
+    seen: dict[str, Any] = {}
+    for p in plans:
+        for vid in p.get("available") or []:
+            if vid not in seen:
+                seen[vid] = [(p.get("uav_positions") or {}).get(vid), (p.get("uav_battery_pct") or {}).get(vid)]
+    return json.dumps([[p["feed_t"], p.get("available")] for p in plans] + [seen], sort_keys=True)
+
+
+def build_report(
+    contents: LogContents, fleet: Fleet | None = None, reactive_cache: dict[str, Any] | None = None
+) -> Report:
     """Every number of ``gcs report`` from the records of one flight log.
 
     ``fleet`` scores with another fleet than the one the log started with (a bench whose scheme planned
-    with changed placement settings is still scored with the real capacity).
+    with other settings is still scored with the bench's). ``reactive_cache``: a dict shared by reports of
+    runs on the *same UE samples* (one crowd, one T), so the reactive arm is planned once, not per scheme.
     """
     fleet = fleet or _fleet_of(contents)
     start = contents.first("start") or {}
@@ -365,7 +380,13 @@ def build_report(contents: LogContents, fleet: Fleet | None = None) -> Report:
         raise InputError("flight log has no 'plan' records: the run never planned a period")
 
     pred, by_period = predictive_arm(plans, contents)
-    base, base_dist = reactive_arm(plans, ues, fleet)
+    key = _reactive_key(plans)
+    if reactive_cache is not None and key in reactive_cache:
+        base, base_dist = reactive_cache[key]
+    else:
+        base, base_dist = reactive_arm(plans, ues, fleet)
+        if reactive_cache is not None:
+            reactive_cache[key] = (base, base_dist)
     tracks, flown = _flown(contents)
     live = start.get("mode") == "live"
     out = Report(
