@@ -54,7 +54,9 @@ def open_feed(
         lat, lon, side = crowd_area(fleet)
         return geolife_feed(path, speed, centre=(lat, lon) if cfg.recentre else None, area_m=side, seed=cfg.seed)
     if kind == "udp":
-        return UdpFeed(bind or cfg.bind)
+        return UdpFeed(
+            bind or cfg.bind, max_datagram_bytes=cfg.max_datagram_bytes, max_clock_skew_s=cfg.max_clock_skew_s
+        )
     raise InputError(f"feed: unknown kind {kind!r}; expected synthetic, csv, geolife or udp")
 
 

@@ -15,7 +15,7 @@ give the same histories as the live run) and keeps the last ``window_s``.
 from __future__ import annotations
 
 import math
-from collections import Counter, deque
+from collections import Counter, OrderedDict, deque
 from collections.abc import AsyncIterator, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -57,7 +57,9 @@ def parse_fix(obj: Any) -> Fix:
     if ue is None or not all(k in obj for k in ("t", "lat", "lon")):
         raise BadFix("missing_field", ",".join(sorted(map(str, obj.keys()))))
     if isinstance(ue, bool) or not isinstance(ue, (str, int)):
-        raise BadFix("bad_id", repr(ue))
+        raise BadFix("bad_id", repr(ue)[:40])
+    if isinstance(ue, int) and ue.bit_length() > 212:  # > 64 digits; str() of a huge int is itself an error
+        raise BadFix("bad_id", f"an integer of {ue.bit_length()} bits")
     ue = str(ue).strip()
     if not ue or len(ue) > 64:
         raise BadFix("bad_id", repr(ue))
@@ -68,8 +70,10 @@ def parse_fix(obj: Any) -> Fix:
             raise BadFix("not_number", f"{k}={v!r}")
         try:
             vals.append(float(v))
+        except OverflowError:  # an integer too large for a float: as good as infinite
+            raise BadFix("non_finite", f"{k}: too large for a float") from None
         except (TypeError, ValueError):
-            raise BadFix("not_number", f"{k}={v!r}") from None
+            raise BadFix("not_number", f"{k}={str(v)[:40]!r}") from None
     t, lat, lon = vals
     if not all(math.isfinite(v) for v in vals):
         raise BadFix("non_finite", f"t={t}, lat={lat}, lon={lon}")
@@ -82,16 +86,46 @@ def parse_fix(obj: Any) -> Fix:
 
 @dataclass
 class DropCounter:
-    """Fixes seen and dropped by reason; also rejects a UE's fix that goes back in time."""
+    """Fixes seen and dropped by reason; also rejects a UE's fix that goes back in time.
+
+    ``forget_s``: a UE not heard of for this long (in feed time, behind the newest
+    fix) is forgotten, so a stream of ever-new ids cannot grow the memory of
+    last times without bound. A live feed sets it (its fixes are bounded against
+    the wall clock, so a forgotten UE's old fix cannot come back); a replay of a
+    file keeps every id (the file bounds them).
+    """
 
     received: int = 0
     accepted: int = 0
-    dropped: Counter = field(default_factory=Counter)
-    _last_t: dict[str, float] = field(default_factory=dict, repr=False)
+    dropped: Counter[str] = field(default_factory=Counter)
+    forget_s: float = math.inf
+    _last_t: OrderedDict[str, float] = field(default_factory=OrderedDict, repr=False)  # least recently heard first
+    _newest_t: float = field(default=-math.inf, repr=False)
 
     def drop(self, reason: str) -> None:
         self.received += 1
         self.dropped[reason] += 1
+
+    def refuse(self, reason: str) -> None:
+        """A fix this counter accepted was turned away later (e.g. ``too_many_ues`` by the collector)."""
+        self.accepted -= 1
+        self.dropped[reason] += 1
+
+    def _remember(self, ue_id: str, t: float) -> None:
+        self._last_t[ue_id] = t
+        self._last_t.move_to_end(ue_id)
+        self._newest_t = max(self._newest_t, t)
+        horizon = self._newest_t - self.forget_s
+        while self._last_t:
+            oldest = next(iter(self._last_t))
+            if self._last_t[oldest] >= horizon:
+                break
+            del self._last_t[oldest]
+
+    @property
+    def tracked(self) -> int:
+        """UE ids whose last time is remembered."""
+        return len(self._last_t)
 
     def admit(self, obj: Any) -> Fix | None:
         """Validate one raw record; the :class:`Fix`, or ``None`` after counting why not."""
@@ -104,7 +138,7 @@ class DropCounter:
         if last is not None and fix.t <= last:
             self.drop("time_backwards" if fix.t < last else "duplicate_time")
             return None
-        self._last_t[fix.ue_id] = fix.t
+        self._remember(fix.ue_id, fix.t)
         self.received += 1
         self.accepted += 1
         return fix
@@ -121,6 +155,9 @@ class FixFeed:
     """
 
     name = "feed"
+    #: None: the feed's time is its own (a replay's recorded times). A number: feed time is Unix wall time,
+    #: and no fix further than this many seconds from the wall clock is ever delivered (a live source).
+    max_clock_skew_s: float | None = None
 
     def __init__(self) -> None:
         self.counter = DropCounter()
@@ -200,6 +237,14 @@ class Window:
         sel = self.t_s > t_s
         return Window(self.ue_ids, self.t_s[sel], self.lat[:, sel], self.lon[:, sel])
 
+    def observed(self) -> Window:
+        """Only the UEs with a position in at least one sample (a UE silent all along has nothing to log)."""
+        keep: NDArray[np.bool_] = np.asarray(np.isfinite(self.lat).any(axis=1), dtype=bool)
+        if keep.all():
+            return self
+        ids = tuple(u for u, k in zip(self.ue_ids, keep.tolist()) if k)
+        return Window(ids, self.t_s, self.lat[keep], self.lon[keep])
+
 
 class Collector:
     """Samples every UE's latest fix every ``interval_s`` of feed time, keeping the last ``window_s``.
@@ -207,11 +252,22 @@ class Collector:
     ``add`` is O(1) per fix; a sample copies two float arrays of length N
     (vectorised, no per-UE loop). A UE whose last fix is older than ``stale_s``
     (default: one window) reads as NaN, so a UE that left the area stops
-    pulling a UAV-BS after it.
+    pulling a UAV-BS after it; once none of the kept samples holds a position
+    of it, its row is freed (UE ids are forgotten, so a stream of new ids
+    cannot grow memory for ever).
+
+    ``max_ues`` caps the *live* UEs (a fix within ``stale_s``): a new id beyond it
+    is refused (:meth:`add` returns False, ``refused`` counts it). A jump of the
+    feed clock costs at most one window of samples, whatever its size.
     """
 
     def __init__(
-        self, interval_s: float, window_s: float, stale_s: float | None = None, t0: float | None = None
+        self,
+        interval_s: float,
+        window_s: float,
+        stale_s: float | None = None,
+        t0: float | None = None,
+        max_ues: int | None = None,
     ) -> None:
         if interval_s <= 0 or window_s <= 0:
             raise ValueError(f"interval_s and window_s must be positive, got {interval_s}, {window_s}")
@@ -219,6 +275,8 @@ class Collector:
         self.window_s = float(window_s)
         self.stale_s = float(window_s if stale_s is None else stale_s)
         self.n_keep = int(math.floor(window_s / interval_s + 1e-9)) + 1
+        self.max_ues = max_ues
+        self.refused = 0  # new ids turned away by max_ues
         self._index: dict[str, int] = {}
         self._ids: list[str] = []
         cap = 64
@@ -232,6 +290,7 @@ class Collector:
         self._next: float | None = None if t0 is None else float(t0)
         self.t0: float | None = self._next
         self.clock: float = -math.inf  # latest feed time seen
+        self._live = 0  # UEs fresh at the last sample, plus the ids new (or back) since
 
     def _grow(self, n: int) -> None:
         cap = self._lat.size
@@ -251,9 +310,61 @@ class Collector:
         lon = np.where(fresh, self._lon[:n], np.nan)
         self._samples.append((t, lat, lon))
         self._undrained.append((t, lat, lon))
+        self._live = int(np.count_nonzero(fresh))
 
-    def add(self, fix: Fix) -> None:
-        """Take one valid fix (feeds deliver them in roughly increasing time).
+    def _sample_until(self, t: float, inclusive: bool) -> None:
+        """Take every grid sample before ``t`` (or at it, ``inclusive``), at most about two windows of them.
+
+        After a jump of the feed clock, every sample later than the latest fix plus ``stale_s`` is
+        all-NaN: of those, only the ones still in the window at ``t`` are taken.
+        """
+        assert self._next is not None
+        all_stale_after = self.clock + self.stale_s
+        taken = 0
+
+        def due() -> bool:
+            assert self._next is not None
+            return t > self._next or (inclusive and t >= self._next)
+
+        while due() and self._next <= all_stale_after:
+            self._sample(self._next)
+            self._next += self.interval_s
+            taken += 1
+        span = (t - self._next) / self.interval_s
+        left = math.floor(span + 1e-9) + 1 if inclusive else math.ceil(span - 1e-9)
+        if left > self.n_keep:  # all-NaN samples that would fall out of the window at once: not taken
+            self._next += (left - self.n_keep) * self.interval_s
+        while due():
+            self._sample(self._next)
+            self._next += self.interval_s
+            taken += 1
+        if taken:
+            self._forget()
+
+    def _forget(self) -> None:
+        """Free the rows of UEs with no position in any kept sample (window or not yet drained)."""
+        n = len(self._ids)
+        if n == 0 or not self._samples:
+            return
+        oldest = min(self._samples[0][0], self._undrained[0][0]) if self._undrained else self._samples[0][0]
+        dead = (oldest - self._t[:n]) > self.stale_s  # NaN in every kept sample
+        if not dead.any():
+            return
+        keep = np.flatnonzero(~dead)
+        self._ids = [self._ids[i] for i in keep]
+        self._index = {u: j for j, u in enumerate(self._ids)}
+        for name, fill in (("_lat", np.nan), ("_lon", np.nan), ("_t", -np.inf)):
+            old = getattr(self, name)
+            arr = np.full(old.size, fill)
+            arr[: keep.size] = old[keep]
+            setattr(self, name, arr)
+        for samples in (self._samples, self._undrained):
+            for k, (ts, la, lo) in enumerate(samples):
+                rows = keep[keep < la.size]
+                samples[k] = (ts, la[rows], lo[rows])
+
+    def add(self, fix: Fix) -> bool:
+        """Take one valid fix (feeds deliver them in roughly increasing time); False if ``max_ues`` refused it.
 
         The sample at grid time ``g`` is taken when the first fix *after* ``g``
         arrives (or on :meth:`advance`), so every UE's fix stamped exactly ``g``
@@ -262,31 +373,39 @@ class Collector:
         if self._next is None:
             self._next = fix.t
             self.t0 = fix.t
-        while fix.t > self._next:  # the grid time is passed: sample before this fix lands
-            self._sample(self._next)
-            self._next += self.interval_s
+        self._sample_until(fix.t, inclusive=False)
         i = self._index.get(fix.ue_id)
         if i is None:
+            if self.max_ues is not None and self._live >= self.max_ues:
+                self.refused += 1
+                return False
             i = len(self._ids)
             self._index[fix.ue_id] = i
             self._ids.append(fix.ue_id)
             self._grow(i + 1)
+            self._live += 1
+        elif self.clock - self._t[i] > self.stale_s:
+            self._live += 1  # back after going stale: live again (an id already known is never refused)
         if fix.t >= self._t[i]:
             self._lat[i], self._lon[i], self._t[i] = fix.lat, fix.lon, fix.t
         self.clock = max(self.clock, fix.t)
+        return True
 
     def advance(self, t: float) -> None:
         """Sample up to feed time ``t`` without a fix (a stalled feed still moves the grid)."""
         if self._next is None:
             return
-        while t >= self._next:
-            self._sample(self._next)
-            self._next += self.interval_s
+        self._sample_until(t, inclusive=True)
         self.clock = max(self.clock, t)
 
     @property
     def samples_taken(self) -> int:
         return len(self._samples)
+
+    @property
+    def n_ues(self) -> int:
+        """UE rows held (live ones, and silent ones still present in a kept sample)."""
+        return len(self._ids)
 
     def window(self) -> Window:
         """The last ``window_s`` of samples as a :class:`Window` (UEs in first-seen order)."""

@@ -95,7 +95,7 @@ class ReplayFeed(FixFeed):
         )
         return cls.from_records(records, speedup, source)
 
-    async def __aiter__(self) -> AsyncIterator[Fix]:  # type: ignore[override]
+    async def __aiter__(self) -> AsyncIterator[Fix]:
         if not self.fixes:
             return
         loop = asyncio.get_running_loop()

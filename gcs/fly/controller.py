@@ -30,7 +30,7 @@ import asyncio
 import math
 import signal
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
@@ -124,10 +124,16 @@ class Controller:
         step_ratio(fleet)  # fail early on an impossible lambda/step combination
         self.predictor_spec = self.opt.predictor or fleet.prediction.model
         self.model = prepare_model(load_predictor(self.predictor_spec), fleet)
-        self.collector = Collector(fleet.sample_interval_s, fleet.sample_window_s)
+        self.collector = Collector(fleet.sample_interval_s, fleet.sample_window_s, max_ues=fleet.feed.max_ues)
         self.fence = fence_of(fleet.geofence)  # the planner's own (cached) fence: built once per fleet
         self.frame = self.fence.local
-        self.gate = FeedGate(hold_first=not executor.live, warmup_s=self.opt.warmup_s)
+        # A live feed (time = wall clock) is bounded by the wall clock and moves on with it when silent.
+        self.gate = FeedGate(
+            not executor.live,
+            warmup_s=self.opt.warmup_s,
+            wall_skew_s=feed.max_clock_skew_s,
+            grace_s=fleet.sample_interval_s,
+        )
         self._feed_done = asyncio.Event()
         self._progress = asyncio.Event()
         self._stop = asyncio.Event()
@@ -150,28 +156,49 @@ class Controller:
                     self._progress.set()
                     await self.gate.wait_release(fix.t)
                     self.gate.passed()
-                self.collector.add(fix)
+                if not self.collector.add(fix):
+                    self.feed.counter.refuse("too_many_ues")
                 self._progress.set()
         finally:
             self._feed_done.set()
             self._progress.set()
 
     def feed_clock(self) -> float:
-        """Latest feed time seen, including a fix held back at a period boundary."""
-        return self.gate.clock(self.collector.clock)
+        """Latest feed time seen, including a fix held back at a period boundary (bounded by the wall clock, live)."""
+        return self.gate.clock(self.collector.clock, time.time())
 
-    async def _wait_feed(self, cond: Callable[[], bool]) -> bool:
-        """Wait until ``cond()`` (on the feed clock) holds; False if the feed ended or a stop came first."""
+    async def _wait_feed(self, cond: Callable[[], bool], feed_t: float | None = None) -> bool:
+        """Wait until ``cond()`` (on the feed clock) holds; False if the feed ended or a stop came first.
+
+        ``feed_t``: the feed time waited for; a live feed's wall clock passes it even if no fix comes.
+        """
         while not cond():
             if self._stop.is_set() or self._feed_done.is_set():
                 return cond()
             self._progress.clear()
+            wake = None if feed_t is None else self.gate.wall_wait_s(feed_t, time.time())
             stop = asyncio.ensure_future(self._stop.wait())
             prog = asyncio.ensure_future(self._progress.wait())
-            await asyncio.wait({stop, prog}, return_when=asyncio.FIRST_COMPLETED)
+            await asyncio.wait(
+                {stop, prog}, timeout=None if wake is None else wake + 0.01, return_when=asyncio.FIRST_COMPLETED
+            )
             for f in (stop, prog):
                 f.cancel()
         return True
+
+    async def _unless_stopped(self, aw: Awaitable[T]) -> tuple[bool, T | None]:
+        """Await ``aw`` unless a stop request comes first (then cancel it): (finished, result)."""
+        task = asyncio.ensure_future(aw)
+        stop = asyncio.ensure_future(self._stop.wait())
+        try:
+            await asyncio.wait({task, stop}, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            stop.cancel()
+        if task.done():
+            return True, task.result()
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
+        return False, None
 
     def request_stop(self, reason: str) -> None:
         if not self._stop.is_set():
@@ -435,37 +462,60 @@ class Controller:
         return k
 
     async def _loop(self) -> None:
-        await self.ex.prepare()
-        if self._stop.is_set():
+        prepared, _ = await self._unless_stopped(self.ex.prepare())  # a stop during preflight ends it at once
+        if not prepared or self._stop.is_set():
             return
         k = await self._initial_slot()
         if k is None:
             return
         done = 0
         while not self._stop.is_set():
-            k += 1
-            if not await self._one_period(k, done):
+            await asyncio.sleep(0)  # whatever the feed does, the safety watch and the signal handlers get their turn
+            planned = await self._one_period(k + 1, done)
+            if planned is None:
                 return
+            k = planned
             done += 1
             self.summary.periods = k
 
-    async def _one_period(self, k: int, done: int) -> bool:
-        """Wait for decision time ``k`` and plan it; False when the run should stop instead."""
+    def _catch_up(self, k: int, boundary: float) -> tuple[int, float]:
+        """Skip to the latest decision time the feed clock has passed (logged once): no run of stale periods."""
+        assert self.t_first is not None
+        clock = self.feed_clock()
+        latest = math.ceil((clock - self.t_first) / self.fleet.period_s - 1e-9) - 1
+        if latest <= k:
+            return k, boundary
+        new_boundary = self.t_first + latest * self.fleet.period_s
+        self.log.write(
+            "skip",
+            period=latest,
+            feed_t=new_boundary,
+            from_period=k,
+            periods_skipped=latest - k,
+            feed_clock=clock,
+            detail=f"the feed clock is already past decision time {latest}: periods {k}..{latest - 1} are not planned",
+        )
+        self.gate.move_boundary(new_boundary)
+        return latest, new_boundary
+
+    async def _one_period(self, k: int, done: int) -> int | None:
+        """Wait for decision time ``k`` (or a later one, if the clock is past it) and plan it; None: stop instead."""
         assert self.t_first is not None
         boundary = self.t_first + k * self.fleet.period_s
         self.gate.open_period(boundary)
-        ok = await self._wait_feed(lambda: self.feed_clock() > boundary)  # a fix past it: every fix at it is in
+        ok = await self._wait_feed(lambda: self.feed_clock() > boundary, boundary)  # every fix at it is in
         if self._stop.is_set():
-            return False
+            return None
         if not ok:
             self.stop_reason = self.stop_reason or "feed ended"
-            return False
+            return None
+        k, boundary = self._catch_up(k, boundary)
         if self.opt.periods is not None and done >= self.opt.periods:
             # the last period has been served for its full length: log its UE positions and stop
             self.collector.advance(boundary)
             self._log_window(k)
             self.stop_reason = self.stop_reason or f"{self.opt.periods} period(s) done"
-            return False
+            return None
         self.gate.mark_boundary(time.monotonic())
         self.collector.advance(boundary)
         win = self.collector.window()
@@ -485,14 +535,14 @@ class Controller:
             **pred.summary(),
         )
         await self._period(k, pred.predicted_latlon, pred.summary(), boundary)
-        return True
+        return k
 
     def _log_window(self, period: int) -> None:
         """Every actual UE position sampled since the last record (all of them, however long the period is
         against the window): what the report measures coverage on. Full precision: the report re-plans the
         reactive baseline on these, and a plan on positions rounded to 1 cm can differ from the run's own
         (UEs on a disk's edge), so `last` would no longer equal reactive."""
-        w = self.collector.drain()
+        w = self.collector.drain().observed()  # a UE with no position in these samples is not listed
         if w.n_steps == 0:
             return
         self.log.write("ues", period=period, t_s=w.t_s, ue_ids=list(w.ue_ids), lat=w.lat, lon=w.lon)

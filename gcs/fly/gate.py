@@ -12,6 +12,12 @@ of the first fix, on which decision times are anchored (a live run starts
 planning only once airborne; anchoring on the feed makes it decide on the same
 windows as a dry run).
 
+For a live feed, whose time *is* the wall clock (``wall_skew_s`` set), the gate
+also bounds the feed clock by the wall clock: it never reads more than
+``wall_skew_s`` ahead of it, whatever a fix says, and it moves on with the wall
+clock (``grace_s`` behind it) when the feed is silent, so decision times come on
+the wall clock's periods whether or not fixes arrive.
+
 Plain state and one :class:`asyncio.Event`; no I/O, no clock of its own (the
 caller passes wall times), so it is unit-tested on plain numbers.
 """
@@ -30,7 +36,11 @@ class FeedGate:
     fixes); otherwise (live) fixes flow freely until the first period opens.
     """
 
-    def __init__(self, hold_first: bool, warmup_s: float = 0.0) -> None:
+    def __init__(
+        self, hold_first: bool, warmup_s: float = 0.0, wall_skew_s: float | None = None, grace_s: float = 0.0
+    ) -> None:
+        self.wall_skew_s = wall_skew_s  # None: the feed keeps its own time (a replay); no wall-clock bound
+        self.grace_s = grace_s  # a silent live feed: the clock trails the wall clock by this much
         self.hold_t: float | None = None if hold_first else math.inf  # fixes after this wait (None: first fix's t)
         self.warmup_s = warmup_s  # with hold_first: let this much feed time through before the initial slot
         self.held_t = -math.inf  # feed time of the fix waiting at the gate (-inf: none)
@@ -75,6 +85,11 @@ class FeedGate:
         self.boundary_t, self.boundary_wall = boundary_t, None
         self.release_until(boundary_t)
 
+    def move_boundary(self, boundary_t: float) -> None:
+        """Skip ahead to decision time ``boundary_t`` within the same wait (the period's timing is kept)."""
+        self.boundary_t = boundary_t
+        self.release_until(boundary_t)
+
     def mark_boundary(self, wall: float) -> None:
         """The period's boundary was passed at ``wall`` (if no held fix already said when)."""
         if self.boundary_wall is None:
@@ -84,6 +99,19 @@ class FeedGate:
     def holding(self) -> bool:
         return self.held_t > -math.inf
 
-    def clock(self, collector_clock: float) -> float:
-        """Latest feed time seen, including a fix held back at a period boundary."""
-        return max(collector_clock, self.held_t)
+    def clock(self, collector_clock: float, wall_t: float | None = None) -> float:
+        """Latest feed time seen, including a fix held back at a period boundary.
+
+        With a wall-clock bound and ``wall_t`` (Unix seconds): never ahead of
+        ``wall_t + wall_skew_s``, never behind ``wall_t - grace_s``.
+        """
+        seen = max(collector_clock, self.held_t)
+        if self.wall_skew_s is None or wall_t is None:
+            return seen
+        return min(max(seen, wall_t - self.grace_s), wall_t + self.wall_skew_s)
+
+    def wall_wait_s(self, feed_t: float, wall_t: float) -> float | None:
+        """Wall seconds until the wall clock alone takes the feed clock past ``feed_t`` (None: no wall bound)."""
+        if self.wall_skew_s is None:
+            return None
+        return max(0.0, feed_t + self.grace_s - wall_t)

@@ -128,7 +128,7 @@ def test_collect_window():
 
 def test_udp_feed_loopback_garbage():
     async def run():
-        feed = UdpFeed("127.0.0.1:0")
+        feed = UdpFeed("127.0.0.1:0", clock=lambda: 1.5)  # these fixes' t are seconds, not Unix time
         await feed.start()
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         dst = ("127.0.0.1", feed.port)
