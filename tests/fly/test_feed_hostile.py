@@ -147,14 +147,20 @@ def test_drop_counter_forgets_silent_ues():
 def test_collector_frees_ues_silent_for_longer_than_the_window():
     lam, tau = 1.0, 5.0
     full, alone = Collector(lam, tau), Collector(lam, tau)
+    logged = []
     for k in range(30):
         t = float(k)
         if k < 8:
             full.add(Fix("leaver", t, 39.90 + 1e-4 * k, 116.30))
         for c in (full, alone):
             c.add(Fix("stayer", t, 39.98, 116.31 + 1e-4 * k))
+        if k % 5 == 4:
+            logged.append(full.drain().observed())  # what the controller logs every period
     # the leaver's last fix was at t = 7: it reads NaN from t = 13 on and no kept sample (t >= 24) has it
     assert full.n_ues == 1 and full.window().ue_ids == ("stayer",)
+    leaver_t = [w.t_s[np.isfinite(w.lat[w.ue_ids.index("leaver")])] for w in logged if "leaver" in w.ue_ids]
+    assert np.concatenate(leaver_t).tolist() == [float(k) for k in range(13)]  # every sample it was in, logged
+    assert [("leaver" in w.ue_ids) for w in logged] == [True, True, True, False, False, False]
     w, ref = full.window(), alone.window()  # the survivor's history is exactly as if the leaver never came
     assert np.array_equal(w.t_s, ref.t_s) and np.array_equal(w.lat, ref.lat) and np.array_equal(w.lon, ref.lon)
 
