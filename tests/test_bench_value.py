@@ -19,7 +19,7 @@ def test_bench_value_quick_properties():
         timeout=120,
         check=True,
     )
-    res = json.loads(out.stdout)["results"]["walkers"]["60"]
+    res = json.loads(out.stdout)["results"]["walkers"]["120"]
     crowds = res["reactive"]["crowds"]
     assert crowds == 3
     # `last` plans on exactly the reactive inputs with the same battery model: not a point apart, in any crowd

@@ -35,7 +35,7 @@ EPILOG = """examples:
 Delta: coverage of the actual UEs, scheme minus reactive, in points, mean +/- s.e. over crowds
 (initial slot excluded: both arms plan it on current positions). wins: crowds where the scheme
 beat reactive. headroom: delta / delta of the whole-period oracle (1 = as good as knowing the
-future, 0 = no better than reactive).
+future, 0 = no better than reactive; "-" where the oracle's own delta is not 2 s.e. above zero).
 """
 
 
@@ -90,22 +90,15 @@ class Scenario:
     geolife: bool = False
 
 
-SCENARIOS: list[Scenario] = [
-    Scenario(
-        "synthetic",
-        "the project's synthetic crowd (random-waypoint walkers, Gauss-Markov movers, street-grid vehicles)",
-        (("walker", 0.45), ("gauss_markov", 0.25), ("vehicle", 0.30)),
-    ),
-    Scenario("walkers", "coherent groups of walkers (10-30 UEs each, 1-3 m/s)", (("group_walker", 1.0),)),
-    Scenario("vehicles", "coherent groups of vehicles (10-30 UEs each, 5-10 m/s)", (("group_vehicle", 1.0),)),
-    Scenario(
-        "mix",
-        "a mix: 40 % walker groups, 20 % vehicle groups, 20 % lone walkers, 20 % street-grid vehicles",
-        (("group_walker", 0.4), ("group_vehicle", 0.2), ("walker", 0.2), ("vehicle", 0.2)),
-    ),
-    Scenario("egress", "event egress: a crowd leaving a venue along the streets over 10 min", (("egress", 1.0),)),
-    Scenario("geolife", "GeoLife trips (--geolife DIR), every trip started together, re-centred", geolife=True),
-]
+def _scenarios() -> list[Scenario]:
+    from gcs.data.synthetic import CROWDS
+
+    return [Scenario(name, text, mix) for name, (text, mix) in CROWDS.items()] + [
+        Scenario("geolife", "GeoLife trips (--geolife DIR), every trip started together, re-centred", geolife=True)
+    ]
+
+
+SCENARIOS: list[Scenario] = _scenarios()
 
 
 @dataclass(frozen=True)
@@ -334,7 +327,8 @@ def summarise(rows: Iterable[dict[str, Any]], schemes: Sequence[Scheme]) -> dict
     for r in rows:
         groups.setdefault((r["scenario"], r["period_s"]), []).append(r)
     out: dict[str, Any] = {}
-    for (scen, period_s), rs in sorted(groups.items(), key=lambda kv: kv[0]):
+    order = {s.name: i for i, s in enumerate(SCENARIOS)}
+    for (scen, period_s), rs in sorted(groups.items(), key=lambda kv: (order.get(kv[0][0], len(order)), kv[0][1])):
         cell: dict[str, Any] = {}
         for s in schemes:
             cov = np.array([r["schemes"][s.name]["coverage"] for r in rs])
@@ -349,10 +343,12 @@ def summarise(rows: Iterable[dict[str, Any]], schemes: Sequence[Scheme]) -> dict
                 "losses": int((d < -1e-9).sum()),
                 "crowds": len(d),
             }
-        top = cell.get(HEADROOM_OF, {}).get("delta_pt")
+        ref = cell.get(HEADROOM_OF)
+        # a fraction of the oracle's gain only where there is a gain to share: more than 2 s.e. above zero
+        measurable = ref is not None and ref["delta_pt"] > max(2.0 * ref["se_pt"], 1e-9)
         for s in schemes:
             c = cell[s.name]
-            c["headroom"] = c["delta_pt"] / top if top is not None and top > 1e-9 else None
+            c["headroom"] = c["delta_pt"] / ref["delta_pt"] if measurable and ref is not None else None
         out.setdefault(scen, {})[f"{period_s:g}"] = cell
     return out
 
@@ -374,7 +370,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--ues", type=int, default=80, help="UEs per crowd (default 80)")
     p.add_argument("--geolife", metavar="DIR", default=None, help="GeoLife Data/ directory: adds the geolife scenario")
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
-    p.add_argument("--quick", action="store_true", help="a smoke run: walkers, T = 60 s, 3 crowds, no ESN/Kalman")
+    p.add_argument("--quick", action="store_true", help="a smoke run: walkers, T = 120 s, 3 crowds, no ESN/Kalman")
     p.add_argument("--plot", metavar="PNG", default=None, help="write delta against T per scenario (matplotlib)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=main)
@@ -414,7 +410,7 @@ def main(args: argparse.Namespace) -> int:
     if args.quick:
         scen_names = args.scenarios or "walkers"
         scheme_names = args.schemes or "reactive,last,cv,oracle-mid,oracle-whole"
-        periods_text, crowds = "60", min(args.crowds, 3)
+        periods_text, crowds = "120", min(args.crowds, 3)
         setup = Setup(n_ues=args.ues, scored_s=240.0, min_periods=4, warmup_s=300.0)
     else:
         scen_names = args.scenarios or ",".join(s.name for s in SCENARIOS)
@@ -486,7 +482,7 @@ def format_table(res: dict[str, Any], schemes: Sequence[Scheme], config: dict[st
             cells = []
             for t in ts:
                 c = by_t[t][s.name]
-                h = "" if c["headroom"] is None else f"{c['headroom']:+.2f}"
+                h = "  -" if c["headroom"] is None else f"{c['headroom']:+.2f}"
                 cells.append(f"{c['delta_pt']:+6.1f} ±{c['se_pt']:4.1f} {c['wins']:>2}/{c['crowds']:<2} {h:>5}")
             lines.append(f"  {s.name:<14}" + "".join(f"{x:>26}" for x in cells))
     return "\n".join(lines)

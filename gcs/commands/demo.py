@@ -12,6 +12,7 @@ EPILOG = """examples:
   gcs demo
   gcs demo --periods 4 --log demo.jsonl --plot demo.png
   gcs demo --json
+  gcs demo --crowd walkers          # coherent groups: where planning ahead pays
 
 Starts 3 simulated UAV-BSs (built-in SITL, real MAVSDK over loopback UDP on free
 ports), a synthetic crowd of 60 UEs, and flies short periods (T = 30 s of
@@ -34,6 +35,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ues", type=int, default=60, help="synthetic UEs (default 60)")
     p.add_argument("--time-scale", type=float, default=6.0, help="simulated seconds per wall second (default 6)")
     p.add_argument("--predictor", default="cv", help="cv, last, kalman or esn:PATH.npz (default cv)")
+    p.add_argument(
+        "--crowd",
+        default="synthetic",
+        help="synthetic (default), walkers, vehicles, mix or egress: the kinds gcs bench value measures",
+    )
     p.add_argument("--log", default="demo-flight.jsonl", help="flight log path (default demo-flight.jsonl)")
     p.add_argument("--plot", default=None, metavar="OUT.png", help="also plot coverage over time (needs matplotlib)")
     p.add_argument("--json", action="store_true", help="JSON lines per period, then the report as JSON")
@@ -54,7 +60,11 @@ def main(args: argparse.Namespace) -> int:
         raise InputError("--periods and --ues must be >= 1 and --time-scale > 0")
     quiet_mavsdk()
     fleet = demo_fleet(free_udp_ports(args.vehicles), ues=args.ues)
-    feed = demo_feed(fleet, args.periods, args.time_scale)
+    from gcs.data.synthetic import CROWDS
+
+    if args.crowd not in CROWDS:
+        raise InputError(f"--crowd: unknown crowd {args.crowd!r}; expected one of {', '.join(CROWDS)}")
+    feed = demo_feed(fleet, args.periods, args.time_scale, mix=CROWDS[args.crowd][1])
     log = FlightLog(args.log)
     t0 = time.monotonic()
     if not args.json:
@@ -91,5 +101,10 @@ def main(args: argparse.Namespace) -> int:
             )
             + f"; log {args.log}"
             + (f"; plot {args.plot}" if args.plot else "")
+        )
+        print(
+            f"one {args.crowd} crowd, one run: the gap between predictive and reactive changes from crowd to crowd."
+            " What prediction buys, measured over many crowds and periods (and where it loses): gcs bench value,"
+            " docs/value.md"
         )
     return 0 if result.summary.reason.endswith("done") else 1

@@ -27,6 +27,20 @@ from gcs.geo import LocalFrame
 #: Also available for ``mix``: ``group_walker`` and ``group_vehicle`` (coherent groups of 10-30 UEs at 1-3 and
 #: 5-10 m/s) and ``egress`` (a crowd leaving a venue at the centre along the streets).
 DEFAULT_MIX: tuple[tuple[str, float], ...] = (("walker", 0.45), ("gauss_markov", 0.25), ("vehicle", 0.30))
+#: Named crowds (``gcs bench value`` scenarios, ``gcs demo --crowd``): name -> (description, mix).
+CROWDS: dict[str, tuple[str, tuple[tuple[str, float], ...]]] = {
+    "synthetic": (
+        "the project's synthetic crowd (random-waypoint walkers, Gauss-Markov movers, street-grid vehicles)",
+        DEFAULT_MIX,
+    ),
+    "walkers": ("coherent groups of walkers (10-30 UEs each, 1-3 m/s)", (("group_walker", 1.0),)),
+    "vehicles": ("coherent groups of vehicles (10-30 UEs each, 5-10 m/s)", (("group_vehicle", 1.0),)),
+    "mix": (
+        "a mix: 40 % walker groups, 20 % vehicle groups, 20 % lone walkers, 20 % street-grid vehicles",
+        (("group_walker", 0.4), ("group_vehicle", 0.2), ("walker", 0.2), ("vehicle", 0.2)),
+    ),
+    "egress": ("event egress: a crowd leaving a venue along the streets over 10 min", (("egress", 1.0),)),
+}
 T0_S = 1_700_000_000.0  # a fixed epoch so generated files are reproducible
 
 

@@ -37,12 +37,20 @@ class SyntheticFeed(ReplayFeed):
         speedup: float = 1.0,
         seed: int = 0,
         area_m: float | None = None,
+        mix: tuple[tuple[str, float], ...] | None = None,
     ) -> None:
-        from ..data.synthetic import generate  # the prediction engineer's generator: one mobility model
+        from ..data.synthetic import DEFAULT_MIX, generate  # one mobility model for the project
 
         lat, lon, side = crowd_area(fleet)
         traj = generate(
-            n_ues, duration_s, step_s=step_s, center_lat=lat, center_lon=lon, seed=seed, area_m=area_m or side
+            n_ues,
+            duration_s,
+            step_s=step_s,
+            center_lat=lat,
+            center_lon=lon,
+            seed=seed,
+            area_m=area_m or side,
+            mix=mix or DEFAULT_MIX,
         )
         base = ReplayFeed.from_trajectories(traj, speedup, source=f"synthetic n={n_ues} seed={seed}")
         super().__init__(base.fixes, speedup, base.counter, base.source)

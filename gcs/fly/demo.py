@@ -159,8 +159,15 @@ async def fly_against_sitl(
     return FlightResult(summary, log, sim)
 
 
-def demo_feed(fleet: Fleet, periods: int, speedup: float, area_m: float = 500.0) -> SyntheticFeed:
+def demo_feed(
+    fleet: Fleet,
+    periods: int,
+    speedup: float,
+    area_m: float = 500.0,
+    mix: tuple[tuple[str, float], ...] | None = None,
+) -> SyntheticFeed:
+    """The demo's synthetic crowd; ``mix`` picks its kinds (default: the project's mix)."""
     duration = (periods + 3) * fleet.period_s + fleet.sample_window_s
     return SyntheticFeed(
-        fleet, fleet.feed.ues, duration, fleet.sample_interval_s, speedup, seed=fleet.feed.seed, area_m=area_m
+        fleet, fleet.feed.ues, duration, fleet.sample_interval_s, speedup, seed=fleet.feed.seed, area_m=area_m, mix=mix
     )

@@ -361,6 +361,22 @@ def _reactive_key(plans: list[dict[str, Any]]) -> str:
     return json.dumps([[p["feed_t"], p.get("available")] for p in plans] + [seen], sort_keys=True)
 
 
+def _flown_coverage(
+    t_s: list[float], tracks: dict[str, list[tuple[float, float, float]]], ues: UeSeries, fleet: Fleet, radius_m: float
+) -> list[float | None]:
+    """Coverage at each sample by the UAV-BSs where telemetry last put them (airborne only)."""
+    arrays = {vid: np.array(tr) for vid, tr in tracks.items() if tr}
+    out: list[float | None] = []
+    for t in t_s:
+        pos = []
+        for a in arrays.values():
+            i = int(np.searchsorted(a[:, 0], t + 1e-9, side="right")) - 1
+            if i >= 0:
+                pos.append(a[i, 1:])
+        out.append(coverage_of(ues.at(ues.index_at_or_before(t)), np.array(pos).reshape(-1, 2), fleet, radius_m))
+    return out
+
+
 def build_report(
     contents: LogContents, fleet: Fleet | None = None, reactive_cache: dict[str, Any] | None = None
 ) -> Report:
@@ -413,14 +429,7 @@ def build_report(
         int(plans[int(np.searchsorted(decision_t, t + 1e-9, side="right") - 1)]["period"]) for t in out.t_s
     ]
     if live:
-        for t in out.t_s:
-            k = ues.index_at_or_before(t)
-            pos = []
-            for tr in tracks.values():
-                before = [x for x in tr if x[0] <= t + 1e-9]
-                if before:
-                    pos.append(before[-1][1:])
-            out.coverage_flown.append(coverage_of(ues.at(k), np.array(pos).reshape(-1, 2), fleet, radius))
+        out.coverage_flown = _flown_coverage(out.t_s, tracks, ues, fleet, radius)
     # Per-period mean coverage, predictive vs reactive.
     tt = np.array(out.t_s)
     for i, p in enumerate(plans):
