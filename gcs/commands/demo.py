@@ -7,12 +7,16 @@ import asyncio
 import json
 import sys
 import time
+from typing import Any
+
+from gcs.ui.server import add_arguments as add_ui_arguments
 
 EPILOG = """examples:
   gcs demo
   gcs demo --periods 4 --log demo.jsonl --plot demo.png
   gcs demo --json
   gcs demo --crowd walkers          # coherent groups: where planning ahead pays
+  gcs demo --ui                     # and open http://127.0.0.1:8787/ to watch it
 
 Starts 3 simulated UAV-BSs (built-in SITL, real MAVSDK over loopback UDP on free
 ports), a synthetic crowd of 60 UEs, and flies short periods (T = 30 s of
@@ -43,6 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--log", default="demo-flight.jsonl", help="flight log path (default demo-flight.jsonl)")
     p.add_argument("--plot", default=None, metavar="OUT.png", help="also plot coverage over time (needs matplotlib)")
     p.add_argument("--json", action="store_true", help="JSON lines per period, then the report as JSON")
+    add_ui_arguments(p, live=True)
     p.set_defaults(func=main)
 
 
@@ -53,11 +58,14 @@ def main(args: argparse.Namespace) -> int:
     from gcs.fly.log import FlightLog, read_log
     from gcs.fly.report import build_report, format_report, plot_report
     from gcs.fly.vehicle import quiet_mavsdk
+    from gcs.ui.live import live_view
+    from gcs.ui.server import ui_options
 
     if not 1 <= args.vehicles <= 50:
         raise InputError(f"--vehicles: 1..50, got {args.vehicles}")
     if args.periods < 1 or args.ues < 1 or not args.time_scale > 0:
         raise InputError("--periods and --ues must be >= 1 and --time-scale > 0")
+    ui = ui_options(args.ui, args.ui_token, args.tiles) if args.ui is not None else None
     quiet_mavsdk()
     fleet = demo_fleet(free_udp_ports(args.vehicles), ues=args.ues)
     from gcs.data.synthetic import CROWDS
@@ -74,18 +82,23 @@ def main(args: argparse.Namespace) -> int:
             file=sys.stderr,
             flush=True,
         )
-    result = asyncio.run(
-        fly_against_sitl(
-            fleet,
-            feed,
-            log,
-            periods=args.periods,
-            time_scale=args.time_scale,
-            on_period=printer(args.json),
-            predictor=args.predictor,
-            handle_signals=True,
-        )
+    flight = fly_against_sitl(
+        fleet,
+        feed,
+        log,
+        periods=args.periods,
+        time_scale=args.time_scale,
+        on_period=printer(args.json),
+        predictor=args.predictor,
+        handle_signals=True,
     )
+
+    async def with_view() -> Any:
+        assert ui is not None
+        async with live_view(log, ui, title=f"demo: {args.log}"):
+            return await flight
+
+    result = asyncio.run(flight if ui is None else with_view())
     rep = build_report(read_log(args.log))
     if args.plot:
         plot_report(rep, args.plot)

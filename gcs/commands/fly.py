@@ -10,12 +10,14 @@ from typing import Any
 
 from gcs.config import load_fleet
 from gcs.errors import InputError
+from gcs.ui.server import add_arguments as add_ui_arguments
 
 EPILOG = """examples:
   gcs fly --fleet fleet_configs/sim-3.yaml --dry-run --periods 3
   gcs fly --fleet fleet_configs/sim-3.yaml --dry-run --json --feed csv:ues.csv
   gcs sim --fleet fleet_configs/sim-3.yaml &  gcs fly --fleet fleet_configs/sim-3.yaml --log flight.jsonl
   gcs report flight.jsonl
+  gcs fly --fleet fleet_configs/sim-3.yaml --log flight.jsonl --ui      # operator view on http://127.0.0.1:8787/
 
 --feed: synthetic (default: the fleet file's feed), csv:PATH (ue_id,t,lat,lon),
 geolife:DIR (GeoLife Data/ directory), udp[:HOST:PORT] (JSON fix per datagram).
@@ -69,6 +71,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="synthetic feed length in feed seconds (default: enough for --periods, else 2 h)",
     )
+    add_ui_arguments(p, live=True)
     p.set_defaults(func=main)
 
 
@@ -121,8 +124,11 @@ def main(args: argparse.Namespace) -> int:
     from gcs.fly.controller import Controller, DryFleet, LiveFleet, RunOptions, run
     from gcs.fly.log import FlightLog
     from gcs.fly.vehicle import quiet_mavsdk
+    from gcs.ui.live import run_with_view
+    from gcs.ui.server import ui_options
 
     fleet = load_fleet(args.fleet)
+    ui = ui_options(args.ui, args.ui_token, args.tiles) if args.ui is not None else None
     if args.periods is not None and args.periods < 0:
         raise InputError(f"--periods: must be >= 0, got {args.periods}")
     kind, arg = parse_feed_arg(args.feed) if args.feed else (None, None)
@@ -147,7 +153,7 @@ def main(args: argparse.Namespace) -> int:
         log,
         RunOptions(periods=args.periods, cost=args.cost, predictor=args.predictor, on_period=printer(args.json)),
     )
-    summary = run(ctl)
+    summary = run(ctl) if ui is None else run_with_view(ctl, ui, title=f"{fleet.name}: {log_path or 'no log file'}")
     done = f"{summary.periods} period(s) done"
     reason = summary.reason if summary.reason != done else "as asked"
     print(f"stopped ({reason}): {done}" + (f"; log {log_path}" if log_path else ""), file=sys.stderr)

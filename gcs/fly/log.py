@@ -14,7 +14,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -53,6 +53,7 @@ class FlightLog:
         self.path = Path(path) if path is not None else None
         self.fsync = fsync
         self.records: list[dict[str, Any]] = []
+        self._taps: list[Callable[[dict[str, Any]], None]] = []
         self._fh = None
         if self.path is not None:
             try:
@@ -69,7 +70,14 @@ class FlightLog:
             self._fh.flush()
             if self.fsync:
                 os.fsync(self._fh.fileno())
+        for tap in self._taps:
+            tap(rec)
         return rec
+
+    def tap(self, fn: Callable[[dict[str, Any]], None]) -> None:
+        """Call ``fn(record)`` after each record is on disk (the operator view's feed). ``fn`` must not block:
+        :class:`gcs.ui.hub.Hub` only enqueues."""
+        self._taps.append(fn)
 
     def close(self) -> None:
         if self._fh is not None:

@@ -1,0 +1,181 @@
+"""Fan-out of flight-log records to browsers: never blocks the writer, never lets one browser slow another.
+
+:meth:`Hub.publish` is what :meth:`gcs.fly.log.FlightLog.tap` calls inside the control loop: it only
+appends the record to a list and sets an event. The hub's own task does the work later -- projects
+the records for the page (:func:`gcs.ui.records.to_ui`, in a worker thread when a record carries
+per-UE arrays), serialises each once, keeps it in the backlog a new browser is sent first, and puts
+it on every subscriber's queue. Each queue is bounded and drops its *oldest* entry when full: a stuck
+browser loses records (it is told, and reconnects to get the backlog again); the control loop and
+the other browsers lose nothing.
+
+After every ``plan`` record (and at ``end``) the hub recomputes the report of the records so far
+(:func:`gcs.fly.report.build_report`, the numbers ``gcs report`` prints) in a worker thread, at most
+one at a time, and sends its coverage series as a ``ui_report`` message.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import sys
+from typing import Any
+
+from ..errors import InputError
+from ..fly.log import LogContents, _clean
+from ..fly.report import build_report
+from .records import Frame, to_ui
+
+#: Records kept per browser before the oldest is dropped (a period of a 50-vehicle run is ~200 records).
+QUEUE_SIZE = 2000
+_HEAVY = frozenset({"ues", "prediction", "start"})
+_REPORT_AFTER = frozenset({"plan", "end"})
+
+
+def _dumps(rec: dict[str, Any]) -> str:
+    return json.dumps(rec, separators=(",", ":"), allow_nan=False)
+
+
+class Subscriber:
+    """One browser: a bounded queue of serialised records that drops its oldest entry when full."""
+
+    def __init__(self, maxsize: int) -> None:
+        self.queue: asyncio.Queue[str] = asyncio.Queue(maxsize)
+        self.dropped = 0
+
+    def put(self, msg: str) -> None:
+        while self.queue.full():
+            self.queue.get_nowait()
+            self.dropped += 1
+        self.queue.put_nowait(msg)
+
+    async def get_batch(self) -> list[str]:
+        """Everything queued, waiting for at least one message."""
+        out = [await self.queue.get()]
+        while not self.queue.empty():
+            out.append(self.queue.get_nowait())
+        return out
+
+
+class Hub:
+    """Records in (``publish``), projected and serialised records out (``subscribe``)."""
+
+    def __init__(self, *, queue_size: int = QUEUE_SIZE, report: bool = True) -> None:
+        self.queue_size = queue_size
+        self.report_enabled = report
+        self.raw: list[dict[str, Any]] = []  # as logged, for the report
+        self.backlog: list[str] = []  # as the page reads them
+        self.report_msg: str | None = None
+        self.frame: Frame | None = None
+        self.published = 0
+        self._pending: list[dict[str, Any]] = []
+        self._wake = asyncio.Event()
+        self._subs: set[Subscriber] = set()
+        self._report_dirty = asyncio.Event()
+        self._idle = asyncio.Event()
+        self._idle.set()
+        self._tasks: list[asyncio.Task[None]] = []
+        self._warned = False
+
+    # -- writer side (the control loop) ------------------------------------------
+    def publish(self, rec: dict[str, Any]) -> None:
+        """Hand over one record. O(1), never blocks, never raises."""
+        self._pending.append(rec)
+        self.published += 1
+        self._idle.clear()
+        self._wake.set()
+
+    # -- reader side -------------------------------------------------------------
+    def subscribe(self) -> tuple[list[str], Subscriber]:
+        """The backlog so far and a queue of everything after it (no gap, no overlap: no await in between)."""
+        sub = Subscriber(self.queue_size)
+        self._subs.add(sub)
+        return list(self.backlog), sub
+
+    def unsubscribe(self, sub: Subscriber) -> None:
+        self._subs.discard(sub)
+
+    @property
+    def subscribers(self) -> int:
+        return len(self._subs)
+
+    async def drained(self) -> None:
+        """Wait until every published record is in the backlog (tests, ``gcs view``)."""
+        await self._idle.wait()
+
+    # -- the hub's own work ---------------------------------------------------------
+    def start(self) -> None:
+        self._tasks = [asyncio.create_task(self._run(), name="ui-hub")]
+        if self.report_enabled:
+            self._tasks.append(asyncio.create_task(self._reports(), name="ui-report"))
+
+    async def stop(self) -> None:
+        for t in self._tasks:
+            t.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+
+    def _project(self, batch: list[dict[str, Any]]) -> list[str]:
+        out = []
+        for rec in batch:
+            if rec.get("type") == "start" and self.frame is None:
+                try:
+                    self.frame = Frame.of_start(rec)
+                except InputError as err:
+                    self._warn(f"operator view: {err}")
+            ui = to_ui(rec, self.frame) if self.frame is not None else rec
+            out.append(_dumps(ui))
+        return out
+
+    async def _run(self) -> None:
+        while True:
+            await self._wake.wait()
+            self._wake.clear()
+            batch, self._pending = self._pending, []
+            if not batch:
+                continue
+            heavy = any(r.get("type") in _HEAVY for r in batch)
+            msgs = await asyncio.to_thread(self._project, batch) if heavy else self._project(batch)
+            self.raw.extend(batch)
+            self.backlog.extend(msgs)
+            for sub in list(self._subs):
+                for m in msgs:
+                    sub.put(m)
+            if any(r.get("type") in _REPORT_AFTER for r in batch):
+                self._report_dirty.set()
+            if not self._pending:
+                self._idle.set()
+
+    async def _reports(self) -> None:
+        while True:
+            await self._report_dirty.wait()
+            self._report_dirty.clear()
+            contents = LogContents(list(self.raw))
+            try:
+                rep = await asyncio.to_thread(build_report, contents)
+            except InputError:
+                continue  # nothing to measure yet (no UE samples or no plan)
+            except Exception as err:  # a report bug must not take the flight's view down with it
+                self._warn(f"operator view: coverage report failed: {type(err).__name__}: {err}")
+                continue
+            d = rep.to_dict()
+            msg = _dumps(
+                _clean(
+                    {
+                        "type": "ui_report",
+                        "records": len(contents.records),
+                        "coverage_over_time": d["coverage_over_time"],
+                        "predictive": d["predictive"],
+                        "reactive": d["reactive"],
+                        "per_period": d["per_period"],
+                        "n_ues": d["n_ues"],
+                        "complete": d["complete"],
+                    }
+                )
+            )
+            self.report_msg = msg
+            for sub in list(self._subs):
+                sub.put(msg)
+
+    def _warn(self, line: str) -> None:
+        if not self._warned:
+            print(line, file=sys.stderr, flush=True)
+            self._warned = True
