@@ -21,8 +21,9 @@ def chromium_path() -> str | None:
     return os.environ.get("GCS_CHROMIUM") or shutil.which("chromium") or shutil.which("chromium-browser")
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def browser():
+    """Module-scoped: Playwright's sync API keeps an event loop running in this thread while it is open."""
     exe = chromium_path()
     if exe is None:
         pytest.skip("no chromium executable on PATH (apt-get install chromium; .ci/run does it)")

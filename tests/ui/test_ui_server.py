@@ -28,7 +28,8 @@ def dry_log(tmp_path_factory) -> Path:
     """A real (dry-run) flight log of the sim-3 fleet: two periods."""
     path = tmp_path_factory.mktemp("ui") / "dry.jsonl"
     fleet = Path(__file__).resolve().parents[2] / "fleet_configs" / "sim-3.yaml"
-    assert main(["fly", "--fleet", str(fleet), "--dry-run", "--periods", "2", "--log", str(path), "--json"]) == 0
+    cmd = ["fly", "--fleet", str(fleet), "--dry-run", "--periods", "2", "--log", str(path), "--json"]
+    subprocess.run([sys.executable, "-m", "gcs.cli", *cmd], check=True, stdout=subprocess.DEVNULL, timeout=120)
     return path
 
 
