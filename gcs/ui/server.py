@@ -67,18 +67,13 @@ def is_loopback(host: str) -> bool:
 
 def parse_bind(text: str, flag: str = "--ui") -> tuple[str, int]:
     """``[HOST:]PORT`` (IPv6 as ``[::1]:PORT``) -> (host, port); a bare port binds loopback."""
+    from ..feed.udp import parse_bind as host_port  # the one HOST:PORT parser (the UDP feed's bind)
+
     text = text.strip()
-    host, sep, port_s = text.rpartition(":")
-    if not sep:
-        host, port_s = "127.0.0.1", text
-    host = host.strip("[]") or "127.0.0.1"
     try:
-        port = int(port_s)
-    except ValueError:
-        raise InputError(f"{flag}: expected [HOST:]PORT, got {text!r}") from None
-    if not 0 <= port <= 65535:
-        raise InputError(f"{flag}: port must be 0..65535, got {port}")
-    return host, port
+        return host_port(text if ":" in text else f"127.0.0.1:{text}")
+    except InputError as err:
+        raise InputError(f"{flag}: {str(err).removeprefix('feed.bind: ')}") from None
 
 
 def check_tiles(template: str | None) -> str | None:
