@@ -27,6 +27,7 @@ import yaml
 EPILOG = """examples:
   gcs bench fly
   gcs bench fly --sizes 3,10 --periods 2 --json
+  gcs bench fly --sizes 3,10 --ui     # each size twice: operator view off, then on with a headless chromium
 """
 
 SITL_MAIN = (
@@ -49,10 +50,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--periods", type=int, default=3, help="periods per size (default 3)")
     p.add_argument("--time-scale", type=float, default=5.0, help="simulated seconds per wall second (default 5)")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
+    p.add_argument(
+        "--ui",
+        action="store_true",
+        help="fly each size again with the operator view served and a headless chromium connected (needs chromium)",
+    )
     p.set_defaults(func=main)
 
 
-def _one(n: int, periods: int, scale: float, workdir: Path) -> dict:
+def _one(n: int, periods: int, scale: float, workdir: Path, ui: bool = False) -> dict:
     from gcs.config import parse_fleet
     from gcs.fly.controller import Controller, LiveFleet, RunOptions, default_executor_threads
     from gcs.fly.demo import demo_feed, demo_fleet_dict, free_udp_ports
@@ -68,7 +74,8 @@ def _one(n: int, periods: int, scale: float, workdir: Path) -> dict:
     )
     try:
         time.sleep(1.0)
-        log = FlightLog(workdir / f"flight-{n}.jsonl")
+        log = FlightLog(workdir / f"flight-{n}{'-ui' if ui else ''}.jsonl")
+        browsers = 0
 
         async def go():
             from concurrent.futures import ThreadPoolExecutor
@@ -81,7 +88,15 @@ def _one(n: int, periods: int, scale: float, workdir: Path) -> dict:
                 log,
                 RunOptions(periods=periods, handle_signals=False),
             )
-            return await ctl.run()
+            if not ui:
+                return await ctl.run()
+            from gcs.ui.live import watched_by_browser
+
+            nonlocal browsers
+            async with watched_by_browser(log) as hub:
+                summary = await ctl.run()
+                browsers = hub.subscribers
+            return summary
 
         t0 = time.monotonic()
         s = asyncio.run(go())
@@ -100,6 +115,7 @@ def _one(n: int, periods: int, scale: float, workdir: Path) -> dict:
     plan = s.plan_time_s[1:] if len(s.plan_time_s) > 1 else s.plan_time_s  # periods with a boundary fix
     return {
         "vehicles": n,
+        "ui": f"on, {browsers} browser(s)" if ui else "off",
         "ready": sum(1 for v in pre.values() if v.get("ok")),
         "periods": sum(1 for r in recs if r["type"] == "plan") - 1,
         "not_ready": {k: v.get("note") for k, v in pre.items() if not v.get("ok")},
@@ -130,6 +146,8 @@ def main(args: argparse.Namespace) -> int:
         for n in sizes:
             print(f"bench fly: {n} vehicles ...", file=sys.stderr, flush=True)
             rows.append(_one(n, args.periods, args.time_scale, Path(tmp)))
+            if args.ui:
+                rows.append(_one(n, args.periods, args.time_scale, Path(tmp), ui=True))
     if args.json:
         print(json.dumps({"results": rows}, separators=(",", ":")))
         return 0
@@ -138,11 +156,11 @@ def main(args: argparse.Namespace) -> int:
         return "-" if x is None else f"{x:.1f}"
 
     print(
-        f"{'vehicles':>8} {'ready':>5} {'periods':>7} {'tick ms (med/max)':>18} {'plan alone ms':>14} {'ACK ms (med/max)':>17} {'accepted':>9}"
+        f"{'vehicles':>8} {'operator view':>17} {'ready':>5} {'periods':>7} {'tick ms (med/max)':>18} {'plan alone ms':>14} {'ACK ms (med/max)':>17} {'accepted':>9}"
     )
     for r in rows:
         print(
-            f"{r['vehicles']:>8} {r['ready']:>5} {r['periods']:>7} {f(r['tick_latency_ms_median']) + '/' + f(r['tick_latency_ms_max']):>18} "
+            f"{r['vehicles']:>8} {r['ui']:>17} {r['ready']:>5} {r['periods']:>7} {f(r['tick_latency_ms_median']) + '/' + f(r['tick_latency_ms_max']):>18} "
             f"{f(r['plan_ms_median']):>14} {f(r['ack_ms_median']) + '/' + f(r['ack_ms_max']):>17} {str(r['accepted']) + '/' + str(r['commands']):>9}"
         )
     print(

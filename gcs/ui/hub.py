@@ -71,6 +71,8 @@ class Hub:
         self._wake = asyncio.Event()
         self._subs: set[Subscriber] = set()
         self._report_dirty = asyncio.Event()
+        self._report_idle = asyncio.Event()
+        self._report_idle.set()
         self._idle = asyncio.Event()
         self._idle.set()
         self._tasks: list[asyncio.Task[None]] = []
@@ -101,6 +103,12 @@ class Hub:
     async def drained(self) -> None:
         """Wait until every published record is in the backlog (tests, ``gcs view``)."""
         await self._idle.wait()
+
+    async def settled(self) -> None:
+        """Drained, and the report of everything published so far is computed (``gcs view`` serves only then)."""
+        await self.drained()
+        if self.report_enabled:
+            await self._report_idle.wait()
 
     # -- the hub's own work ---------------------------------------------------------
     def start(self) -> None:
@@ -139,7 +147,8 @@ class Hub:
             for sub in list(self._subs):
                 for m in msgs:
                     sub.put(m)
-            if any(r.get("type") in _REPORT_AFTER for r in batch):
+            if self.report_enabled and any(r.get("type") in _REPORT_AFTER for r in batch):
+                self._report_idle.clear()
                 self._report_dirty.set()
             if not self._pending:
                 self._idle.set()
@@ -152,9 +161,13 @@ class Hub:
             try:
                 rep = await asyncio.to_thread(build_report, contents)
             except InputError:
-                continue  # nothing to measure yet (no UE samples or no plan)
+                rep = None  # nothing to measure yet (no UE samples or no plan)
             except Exception as err:  # a report bug must not take the flight's view down with it
                 self._warn(f"operator view: coverage report failed: {type(err).__name__}: {err}")
+                rep = None
+            if rep is None:
+                if not self._report_dirty.is_set():
+                    self._report_idle.set()
                 continue
             d = rep.to_dict()
             msg = _dumps(
@@ -174,6 +187,8 @@ class Hub:
             self.report_msg = msg
             for sub in list(self._subs):
                 sub.put(msg)
+            if not self._report_dirty.is_set():
+                self._report_idle.set()
 
     def _warn(self, line: str) -> None:
         if not self._warned:

@@ -15,11 +15,13 @@ from .server import UiOptions, serve
 
 
 @asynccontextmanager
-async def live_view(log: FlightLog, opts: UiOptions, title: str) -> AsyncIterator[str]:
+async def live_view(
+    log: FlightLog, opts: UiOptions, title: str, *, hub: Hub | None = None, announce: bool = True
+) -> AsyncIterator[str]:
     """While inside, every record ``log`` writes is also streamed to the page; yields the page's URL."""
-    hub = Hub()
+    hub = hub or Hub()
     log.tap(hub.publish)
-    async with serve(hub, opts, mode="live", title=title) as url:
+    async with serve(hub, opts, mode="live", title=title, announce=announce) as url:
         yield url
 
 
@@ -35,3 +37,18 @@ def run_with_view(controller: Controller, opts: UiOptions, title: str) -> RunSum
 
     summary: RunSummary = asyncio.run(main())
     return summary
+
+
+@asynccontextmanager
+async def watched_by_browser(log: FlightLog) -> AsyncIterator[Hub]:
+    """Serve ``log`` on a free loopback port with a headless chromium connected (benchmarks); yields the hub."""
+    from .browser import headless_chromium
+
+    hub = Hub()
+    async with live_view(log, UiOptions("127.0.0.1", 0), "bench", hub=hub, announce=False) as url:
+        with headless_chromium(url):
+            for _ in range(200):  # until the page has subscribed (at most ~20 s on a loaded machine)
+                if hub.subscribers:
+                    break
+                await asyncio.sleep(0.1)
+            yield hub

@@ -199,7 +199,7 @@ def url_of(opts: UiOptions, port: int) -> str:
 async def serve(hub: Hub, opts: UiOptions, *, mode: str, title: str, announce: bool = True) -> AsyncIterator[str]:
     """Run the hub and the web server in this event loop; yields the page's URL (printed on stderr)."""
     hub.start()
-    await hub.drained()  # a replayed log is in the backlog before the first browser connects
+    await (hub.settled() if mode == "replay" else hub.drained())  # a replayed log: backlog and report first
     runner = web.AppRunner(build_app(hub, opts, mode=mode, title=title), access_log=None, shutdown_timeout=1.0)
     await runner.setup()
     site = web.TCPSite(runner, opts.host, opts.port, reuse_address=True)

@@ -376,14 +376,15 @@ function drawMap(s) {
     }
     ctx.setLineDash([]);
   }
-  // targets: cross + served count
+  // targets: cross + served count (labels thinned when many vehicles crowd the view)
+  const crowded = Object.keys(s.uav).length > 12 && G.view.scale < 1.5;
   ctx.font = "11px system-ui, sans-serif";
   for (const t of targets) {
     if (t.x == null) continue;
     const [sx, sy] = toScreen(t.x, t.y);
     ctx.strokeStyle = "#4fb3ff"; ctx.lineWidth = 1.5; ctx.beginPath();
     ctx.moveTo(sx - 5, sy); ctx.lineTo(sx + 5, sy); ctx.moveTo(sx, sy - 5); ctx.lineTo(sx, sy + 5); ctx.stroke();
-    label(ctx, `T${t.id} · ${t.ues_covered} UEs`, sx + 7, sy + 14, "#8fd0ff");
+    label(ctx, crowded ? `${t.ues_covered}` : `T${t.id} · ${t.ues_covered} UEs`, sx + 7, sy + 14, "#8fd0ff");
   }
   G.stats.targetsDrawn = targets.filter((t) => t.x != null).length;
   // homes
@@ -400,8 +401,8 @@ function drawMap(s) {
     ctx.beginPath(); ctx.moveTo(sx, sy - 8); ctx.lineTo(sx + 7, sy + 6); ctx.lineTo(sx, sy + 3); ctx.lineTo(sx - 7, sy + 6); ctx.closePath();
     ctx.fillStyle = c; ctx.fill(); ctx.strokeStyle = "#0b1015"; ctx.lineWidth = 1; ctx.stroke();
     const extra = [u.alt != null ? `${u.alt.toFixed(0)} m` : null, u.batt != null ? `${u.batt.toFixed(0)}%` : null].filter(Boolean).join(" · ");
-    label(ctx, `${u.id}${extra ? "  " + extra : ""}`, sx + 10, sy - 6, "#e8eef5");
-    if (st !== "flying" && st !== "arrived") label(ctx, st, sx + 10, sy + 7, c);
+    if (!crowded) label(ctx, `${u.id}${extra ? "  " + extra : ""}`, sx + 10, sy - 6, "#e8eef5");
+    if (st !== "flying" && st !== "arrived") label(ctx, crowded ? `${u.id} ${st}` : st, sx + 10, sy + 7, c);
   }
   drawScaleAndNorth(ctx, w, h);
 }
@@ -563,7 +564,7 @@ function drawChart() {
   ctx.fillStyle = "#8a97a6";
   ctx.fillText("0 s", L, h - 5); ctx.fillText(`${fmt(t1 - t0)} s of feed time`, L + pw - 90, h - 5);
   const cur = G.state && G.state.feedT;
-  if (cur != null && cur >= t0 && cur <= t1) {
+  if (cur != null && cur >= t0 && cur <= t1 && G.cursor < G.records.length - 1) {
     ctx.fillStyle = "rgba(13,18,23,0.55)"; ctx.fillRect(X(cur), T, L + pw - X(cur), ph);  // after the cursor: dimmed
     ctx.strokeStyle = "#d7dee6"; ctx.beginPath(); ctx.moveTo(X(cur), T); ctx.lineTo(X(cur), T + ph); ctx.stroke();
   }
@@ -582,6 +583,13 @@ G.snapshot = () => {
     uavs: Object.values(s.uav).map((u) => ({ id: u.id, x: u.x, y: u.y, state: displayState(u), alt: u.alt, batt: u.batt })),
     stats: { ...G.stats }, gaps: G.gaps, events: s.events.length,
   };
+};
+
+// Mean time of a full synchronous redraw (map + panels + chart), for `gcs bench ui`.
+G.redrawMs = (n) => {
+  const t = performance.now();
+  for (let i = 0; i < n; i++) draw();
+  return (performance.now() - t) / n;
 };
 
 wireMap();
