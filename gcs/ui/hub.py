@@ -18,6 +18,7 @@ from __future__ import annotations
 import asyncio
 import json
 import sys
+import threading
 from typing import Any
 
 from ..errors import InputError
@@ -77,12 +78,20 @@ class Hub:
         self._idle.set()
         self._tasks: list[asyncio.Task[None]] = []
         self._warned = False
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._loop_thread = 0
 
     # -- writer side (the control loop) ------------------------------------------
     def publish(self, rec: dict[str, Any]) -> None:
-        """Hand over one record. O(1), never blocks, never raises."""
-        self._pending.append(rec)
+        """Hand over one record. O(1), never blocks, never raises; safe from another thread too."""
+        self._pending.append(rec)  # atomic under the GIL
         self.published += 1
+        if self._loop is not None and threading.get_ident() != self._loop_thread:
+            self._loop.call_soon_threadsafe(self._poke)
+        else:
+            self._poke()
+
+    def _poke(self) -> None:
         self._idle.clear()
         self._wake.set()
 
@@ -112,6 +121,7 @@ class Hub:
 
     # -- the hub's own work ---------------------------------------------------------
     def start(self) -> None:
+        self._loop, self._loop_thread = asyncio.get_running_loop(), threading.get_ident()
         self._tasks = [asyncio.create_task(self._run(), name="ui-hub")]
         if self.report_enabled:
             self._tasks.append(asyncio.create_task(self._reports(), name="ui-report"))
