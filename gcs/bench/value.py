@@ -372,6 +372,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--quick", action="store_true", help="a smoke run: walkers, T = 120 s, 3 crowds, no ESN/Kalman")
     p.add_argument("--plot", metavar="PNG", default=None, help="write delta against T per scenario (matplotlib)")
+    p.add_argument("--markdown", action="store_true", help="print the table as Markdown (docs/value.md)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=main)
 
@@ -457,7 +458,7 @@ def main(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({"config": config, "results": res}, allow_nan=False, default=lambda x: None))
         return 0
-    print(format_table(res, schemes, config))
+    print(markdown_table(res, schemes) if args.markdown else format_table(res, schemes, config))
     for s in skipped:
         print(f"scenario {s}: skipped (no --geolife DIR)")
     if args.plot:
@@ -488,6 +489,32 @@ def format_table(res: dict[str, Any], schemes: Sequence[Scheme], config: dict[st
     return "\n".join(lines)
 
 
+def markdown_table(res: dict[str, Any], schemes: Sequence[Scheme]) -> str:
+    """The same figures as one Markdown table per scenario (for docs/value.md): Δ ± s.e. (wins/crowds) headroom."""
+    out = []
+    for scen, by_t in res.items():
+        ts = list(by_t)
+        out.append(
+            f"**{scen}** (reactive coverage "
+            + ", ".join(f"{by_t[t]['reactive']['reactive']:.1%} at {t} s" for t in ts)
+            + ")"
+        )
+        out.append("")
+        out.append("| scheme | " + " | ".join(f"T = {t} s" for t in ts) + " |")
+        out.append("|---|" + "---:|" * len(ts))
+        for s in schemes:
+            if s.name == "reactive":
+                continue
+            cells = []
+            for t in ts:
+                c = by_t[t][s.name]
+                h = "" if c["headroom"] is None else f" · {c['headroom']:.2f}"
+                cells.append(f"{c['delta_pt']:+.1f} ± {c['se_pt']:.1f} · {c['wins']}/{c['crowds']}{h}")
+            out.append(f"| {s.name} | " + " | ".join(cells) + " |")
+        out.append("")
+    return "\n".join(out)
+
+
 def plot_value(res: dict[str, Any], schemes: Sequence[Scheme], out_png: str) -> None:
     """Delta vs reactive against T, one panel per scenario, one line per scheme (error bars: s.e.)."""
     from gcs.errors import InputError
@@ -512,7 +539,9 @@ def plot_value(res: dict[str, Any], schemes: Sequence[Scheme], out_png: str) -> 
             ax.errorbar(ts, d, yerr=e, label=s.name, linestyle=style, marker="o", markersize=3, capsize=2)
         ax.axhline(0.0, color="grey", linewidth=0.7)
         ax.set_xscale("log")
+        ax.minorticks_off()
         ax.set_xticks(ts, [f"{t:g}" for t in ts])
+        ax.tick_params(labelbottom=True)
         ax.set_title(scen)
         ax.set_xlabel("period T (s)")
         ax.set_ylabel("Δ coverage vs reactive (points)")
