@@ -47,7 +47,7 @@ from .executor import DryFleet, Executor, Move, View
 from .gate import FeedGate
 from .live import LiveFleet, alt_ok_m
 from .log import FlightLog
-from .predict import Prediction, predict_window, prepare_model, step_ratio
+from .predict import Forecaster, Prediction, step_ratio
 from .safety import MAX_REFUSALS, Role, battery_gate, fence_gate
 from .vehicle import CommandResult
 
@@ -123,8 +123,14 @@ class Controller:
         self.opt = options or RunOptions()
         step_ratio(fleet)  # fail early on an impossible lambda/step combination
         self.predictor_spec = self.opt.predictor or fleet.prediction.model
-        self.model = prepare_model(load_predictor(self.predictor_spec), fleet)
-        self.collector = Collector(fleet.sample_interval_s, fleet.sample_window_s, max_ues=fleet.feed.max_ues)
+        self.forecaster = Forecaster(load_predictor(self.predictor_spec), fleet, fence_of(fleet.geofence))
+        # the streaming forecaster needs every fix between decisions: keep more than tau, staleness stays tau
+        self.collector = Collector(
+            fleet.sample_interval_s,
+            Forecaster.window_s(fleet),
+            stale_s=fleet.sample_window_s,
+            max_ues=fleet.feed.max_ues,
+        )
         self.fence = fence_of(fleet.geofence)  # the planner's own (cached) fence: built once per fleet
         self.frame = self.fence.local
         # A live feed (time = wall clock) is bounded by the wall clock and moves on with it when silent.
@@ -296,7 +302,12 @@ class Controller:
                 )
 
     async def _period(
-        self, period: int, ue_latlon: np.ndarray, predicted: dict[str, Any] | None, t_decide: float
+        self,
+        period: int,
+        ue_latlon: np.ndarray,
+        predicted: dict[str, Any] | None,
+        t_decide: float,
+        weights: np.ndarray | None = None,
     ) -> None:
         t_plan0 = time.perf_counter()
         avail = self._available()
@@ -307,7 +318,7 @@ class Controller:
             UavState(v.id, v.lat, v.lon, v.home_lat, v.home_lon, v.battery_pct if math.isfinite(v.battery_pct) else 0.0)
             for v in avail
         ]
-        plan = plan_period(ue_latlon, states, self.fleet, cost=self.opt.cost)
+        plan = plan_period(ue_latlon, states, self.fleet, cost=self.opt.cost, weights=weights)
         plan_s = time.perf_counter() - t_plan0
         self.summary.plan_time_s.append(plan_s)
         self.log.write(
@@ -524,7 +535,7 @@ class Controller:
         if self.opt.plan_on is not None:
             pred = self.opt.plan_on(win, boundary)
         else:
-            pred = predict_window(self.model, win, self.fleet, self.frame)
+            pred = self.forecaster.decide(win, boundary)
         self.log.write(
             "prediction",
             period=k,
@@ -534,7 +545,7 @@ class Controller:
             predicted=np.round(pred.predicted_latlon, 7),
             **pred.summary(),
         )
-        await self._period(k, pred.predicted_latlon, pred.summary(), boundary)
+        await self._period(k, pred.predicted_latlon, pred.summary(), boundary, pred.weights)
         return k
 
     def _log_window(self, period: int) -> None:

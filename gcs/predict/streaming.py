@@ -48,6 +48,18 @@ class StreamingPredictor:
     def __len__(self) -> int:
         return len(self._index)
 
+    def known(self, ue_ids: Sequence[str]) -> NDArray[np.bool_]:
+        """Which of ``ue_ids`` have had at least one fix."""
+        return np.fromiter((u in self._index for u in ue_ids), dtype=bool, count=len(ue_ids))
+
+    def ids(self) -> list[str]:
+        return list(self._index)
+
+    def last_xy(self, ue_ids: Sequence[str]) -> NDArray[np.float64]:
+        """The last fix (N, 2) given to :meth:`update` for each listed (known) UE."""
+        out: NDArray[np.float64] = self._last[self._rows(list(ue_ids), create=False)]
+        return out
+
     def _rows(self, ue_ids: Sequence[str], create: bool) -> NDArray[np.int64]:
         new = [u for u in dict.fromkeys(ue_ids) if u not in self._index]
         if new and not create:
