@@ -31,6 +31,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs.predict.rows import drop_rows
+
 Array = NDArray[np.float64]
 
 
@@ -129,12 +131,10 @@ class ForecastGuard:
 
     def forget(self, ue_ids: Sequence[str]) -> None:
         """Drop UEs that left (their rows are compacted; the pooled record keeps what they taught)."""
-        gone = {self._index[u] for u in ue_ids if u in self._index}
-        if not gone:
+        dropped = drop_rows(self._index, ue_ids)
+        if dropped is None:
             return
-        keep = np.array([i for i in range(len(self._index)) if i not in gone], dtype=np.int64)
-        order = sorted((i, u) for u, i in self._index.items() if i not in gone)
-        self._index = {u: j for j, (_, u) in enumerate(order)}
+        self._index, keep = dropped
         self._num, self._den, self._cnt = self._num[keep], self._den[keep], self._cnt[keep]
 
 

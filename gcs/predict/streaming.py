@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from gcs.predict.kinematics import N_INPUTS, KinState
 from gcs.predict.protocol import Predictor, StatefulPredictor
+from gcs.predict.rows import drop_rows
 
 
 class StreamingPredictor:
@@ -119,12 +120,10 @@ class StreamingPredictor:
 
     def forget(self, ue_ids: Sequence[str]) -> None:
         """Drop UEs that left (rows are compacted)."""
-        gone = {self._index[u] for u in ue_ids if u in self._index}
-        if not gone:
+        dropped = drop_rows(self._index, ue_ids)
+        if dropped is None:
             return
-        keep = np.array([i for i in range(len(self._index)) if i not in gone], dtype=np.int64)
-        order = sorted((i, u) for u, i in self._index.items() if i not in gone)
-        self._index = {u: j for j, (_, u) in enumerate(order)}
+        self._index, keep = dropped
         self._last, self._count = self._last[keep], self._count[keep]
         if self.stateful is not None:
             self._x, self._u, self._kin = self._x[keep], self._u[keep], self._kin.take(keep)
