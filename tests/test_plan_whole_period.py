@@ -130,3 +130,9 @@ def test_a_crowd_crossing_the_area_is_served_better_for_the_whole_period() -> No
 
     assert np.isclose(whole.coverage_ratio, actual(whole), atol=0.02)  # planned = measured on the same samples
     assert actual(whole) > 30 / 65 and actual(mid) < 20 / 65
+
+
+def test_no_ue_samples_is_an_empty_plan() -> None:
+    f = _fleet(coverage_radius_m=150.0)
+    plan = plan_period(np.zeros((0, 10, 2)), _uavs(f), f, weights=np.full(10, 0.1))
+    assert plan.targets == () and plan.coverage_ratio == 0.0 and len(plan.unassigned) == 3

@@ -124,13 +124,7 @@ class Controller:
         step_ratio(fleet)  # fail early on an impossible lambda/step combination
         self.predictor_spec = self.opt.predictor or fleet.prediction.model
         self.forecaster = Forecaster(load_predictor(self.predictor_spec), fleet, fence_of(fleet.geofence))
-        # the streaming forecaster needs every fix between decisions: keep more than tau, staleness stays tau
-        self.collector = Collector(
-            fleet.sample_interval_s,
-            Forecaster.window_s(fleet),
-            stale_s=fleet.sample_window_s,
-            max_ues=fleet.feed.max_ues,
-        )
+        self.collector = Collector(fleet.sample_interval_s, fleet.sample_window_s, max_ues=fleet.feed.max_ues)
         self.fence = fence_of(fleet.geofence)  # the planner's own (cached) fence: built once per fleet
         self.frame = self.fence.local
         # A live feed (time = wall clock) is bounded by the wall clock and moves on with it when silent.
@@ -460,7 +454,7 @@ class Controller:
             self.collector.advance(self.collector.clock)
         win = self.collector.window()
         t_now = float(win.t_s[-1])
-        self._log_window(0)
+        self.forecaster.observe(self._log_window(0), anchor_s=self.t_first)  # the warm-up scores the predictor
         await self._period(0, win.last_latlon(), None, t_now)
         self.summary.periods = 0
         # Decision times are anchored on the feed's first fix, so a live run (which starts planning only
@@ -530,12 +524,12 @@ class Controller:
         self.gate.mark_boundary(time.monotonic())
         self.collector.advance(boundary)
         win = self.collector.window()
-        self._log_window(k)
+        fresh = self._log_window(k)
         self.log.write("fixes", period=k, feed_t=boundary, **self.feed.counter.as_dict())
         if self.opt.plan_on is not None:
             pred = self.opt.plan_on(win, boundary)
-        else:
-            pred = self.forecaster.decide(win, boundary)
+        else:  # the streaming forecaster takes every sample once: those since the last decision
+            pred = self.forecaster.decide(fresh, boundary)
         self.log.write(
             "prediction",
             period=k,
@@ -548,15 +542,15 @@ class Controller:
         await self._period(k, pred.predicted_latlon, pred.summary(), boundary, pred.weights)
         return k
 
-    def _log_window(self, period: int) -> None:
+    def _log_window(self, period: int) -> Window:
         """Every actual UE position sampled since the last record (all of them, however long the period is
         against the window): what the report measures coverage on. Full precision: the report re-plans the
         reactive baseline on these, and a plan on positions rounded to 1 cm can differ from the run's own
         (UEs on a disk's edge), so `last` would no longer equal reactive."""
         w = self.collector.drain().observed()  # a UE with no position in these samples is not listed
-        if w.n_steps == 0:
-            return
-        self.log.write("ues", period=period, t_s=w.t_s, ue_ids=list(w.ue_ids), lat=w.lat, lon=w.lon)
+        if w.n_steps:
+            self.log.write("ues", period=period, t_s=w.t_s, ue_ids=list(w.ue_ids), lat=w.lat, lon=w.lon)
+        return w
 
 
 def _cmd(r: CommandResult | None) -> dict[str, Any]:

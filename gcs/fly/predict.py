@@ -2,12 +2,11 @@
 
 :class:`Forecaster` is what the controller holds. Each period it
 
-1. feeds the fixes that arrived since the last decision to a streaming predictor, on the predictor's
-   clock (``prediction.step_s``, a whole multiple of lambda): the state (ESN reservoir and encoder, or a
-   baseline's ring buffer) is carried from fix to fix, never re-run over the whole window. If the window
-   no longer reaches back to the last fix it fed (tau shorter than T), it rebuilds the state from the
-   window, which is what the batch form does;
-2. scores its previous period's forecast against what the UEs really did, in a
+1. feeds the samples taken since the last decision (all of them: the log's drain) to a streaming
+   predictor, on the predictor's clock (``prediction.step_s``, a whole multiple of lambda): the state
+   (ESN reservoir and encoder, or a baseline's ring buffer) is carried from fix to fix, never re-run over
+   the whole window. Samples that do not continue the last fix fed rebuild the state from them;
+2. scores the forecasts of past period boundaries against what the UEs really did, in a
    :class:`gcs.predict.guard.ForecastGuard` (``prediction.guard``);
 3. forecasts each UE at the sample times of the coming period, bounds the forecast (no UE faster than
    ``prediction.max_ue_speed_m_s``; a sample that would leave the geofence stays at the current
@@ -88,22 +87,25 @@ def sample_leads_s(fleet: Fleet) -> Array:
 
 @dataclass
 class _Pending:
-    """The last decision's forecast, kept to be scored once its period has happened."""
+    """A forecast made at a period boundary, collecting what really happened as the fixes stream by."""
 
     ue_ids: tuple[str, ...]
     t_decide: float
     current_xy: Array  # (N, 2)
     times_s: Array  # (S,) absolute feed times of the samples
     displacement_m: Array  # (N, S, 2) bounded, not shrunk: the predictor's own record
+    actual_xy: Array  # (N, S, 2) NaN until the sample at that time has been seen
 
 
 class Forecaster:
     """The loop's predictor: streaming state, online guard, and the period's samples (module docstring).
 
-    The guard's record does not depend on which periods the loop decided: at every period boundary the
-    stream passes (boundaries are the first decision time plus whole periods), the forecast it would have
-    made is kept and scored once that period is over. So a live run that skipped period 1 (a late takeoff)
-    and a dry run that planned it keep the same record, and plan the same later periods.
+    The controller gives it every sample once (``observe`` at the initial slot, then ``decide`` at each
+    decision, with the samples since the previous call). The guard's record does not depend on which
+    periods the loop decided: at every period boundary the stream passes (``anchor_s`` plus whole
+    periods), the forecast it would have made is kept and scored once that period has streamed by. So a
+    live run that skipped period 1 (a late takeoff) and a dry run that planned it keep the same record and
+    plan the same later periods, and a warm-up before the initial slot already scores the predictor.
     """
 
     def __init__(self, model: Predictor, fleet: Fleet, fence: Fence) -> None:
@@ -116,23 +118,19 @@ class Forecaster:
         self.history_steps = max(2, int(round(fleet.prediction.history_s / self.step_s)))
         self.stream = StreamingPredictor(model, history_steps=self.history_steps)
         self.guard = ForecastGuard() if fleet.prediction.guard else None
-        self.rebuilds = 0  # times the window did not reach back to the last fed fix
+        self.rebuilds = 0  # times the samples given did not continue the ones fed before
         self._fed_t: float | None = None  # feed time of the last fix given to the stream
-        self._anchor: float | None = None  # a period boundary (the first decision time)
-        self._pending: list[_Pending] = []  # forecasts made at past boundaries, to be scored
-
-    @staticmethod
-    def window_s(fleet: Fleet) -> float:
-        """How much the loop's collector must keep so the stream never misses a fix between decisions
-        (the first decision may come up to 1.5 periods after the initial slot)."""
-        return max(fleet.sample_window_s, 2.0 * fleet.period_s + fleet.prediction.step_s)
+        self._seen_t = -math.inf  # feed time of the last sample seen
+        self._anchor: float | None = None  # a period boundary
+        self._pending: list[_Pending] = []  # forecasts made at boundaries, collecting their outcome
 
     # -- 1. streaming state ----------------------------------------------------------------
-    def _on_clock(self, t_s: Array) -> NDArray[np.bool_]:
-        """Samples on the predictor clock (every ``step_s``, anchored on the first fix ever fed)."""
-        anchor = self._fed_t if self._fed_t is not None else float(t_s[0])
-        steps = (t_s - anchor) / self.step_s
-        return np.abs(steps - np.round(steps)) < 1e-6
+    def _on_clock(self, t: float) -> bool:
+        """On the predictor clock: every ``step_s`` after the first fix fed."""
+        if self._fed_t is None:
+            return True
+        m = (t - self._fed_t) / self.step_s
+        return abs(m - round(m)) < 1e-6
 
     def _is_boundary(self, t: float) -> bool:
         if self._anchor is None:
@@ -140,28 +138,33 @@ class Forecaster:
         m = (t - self._anchor) / self.fleet.period_s
         return abs(m - round(m)) < 1e-6
 
-    def observe(self, window: Window, t_decide: float | None = None) -> None:
-        """Feed the fixes since the last call (rebuild from the window if it does not reach back), keeping the
-        forecast of every period boundary passed before ``t_decide``."""
-        if window.n_steps == 0:
+    def observe(self, window: Window, anchor_s: float | None = None, t_decide: float | None = None) -> None:
+        """Take the samples of ``window`` not seen yet: feed them to the stream on its clock (rebuilding it
+        if they do not continue the last fix fed), fill in the outcome of pending forecasts, score those
+        whose period is over, and keep the forecast of every period boundary (``anchor_s`` + k T) passed
+        before ``t_decide``."""
+        if anchor_s is not None and self._anchor is None:
+            self._anchor = float(anchor_s)
+        new = np.flatnonzero(window.t_s > self._seen_t + 1e-9)
+        if new.size == 0:
             return
-        if self._fed_t is not None and float(window.t_s[0]) > self._fed_t + self.step_s + 1e-6:
+        if self._fed_t is not None and float(window.t_s[new[0]]) > self._fed_t + self.step_s + 1e-6:
             self.stream = StreamingPredictor(self.model, history_steps=self.history_steps)
             self._fed_t, self.rebuilds = None, self.rebuilds + 1
-        new = window.t_s > (self._fed_t if self._fed_t is not None else -math.inf)
-        sel = np.flatnonzero(new & self._on_clock(window.t_s))
-        if sel.size == 0:
-            return
-        x, y = self.frame.to_xy(window.lat[:, sel], window.lon[:, sel])
+        x, y = self.frame.to_xy(window.lat[:, new], window.lon[:, new])
         ids = np.asarray(window.ue_ids, dtype=object)
-        for j, col in enumerate(sel):  # one vectorised update per predictor step, not per UE
+        for j, col in enumerate(new):  # one vectorised step per sample, not per UE
+            t = float(window.t_s[col])
             ok = np.isfinite(x[:, j]) & np.isfinite(y[:, j])
-            if ok.any():
-                self.stream.update(list(ids[ok]), np.column_stack([x[ok, j], y[ok, j]]))
-            t = self._fed_t = float(window.t_s[col])
-            if t_decide is not None and t < t_decide - 1e-6 and self._is_boundary(t):
+            if self._on_clock(t):
+                if ok.any():
+                    self.stream.update(list(ids[ok]), np.column_stack([x[ok, j], y[ok, j]]))
+                self._fed_t = t
+            self._outcome(window.ue_ids, np.column_stack([x[:, j], y[:, j]]), t)
+            if self._is_boundary(t) and (t_decide is None or t < t_decide - 1e-6):
                 upto = Window(window.ue_ids, window.t_s[: col + 1], window.lat[:, : col + 1], window.lon[:, : col + 1])
                 self._pending.append(self._forecast(upto, t)[0])
+        self._seen_t = float(window.t_s[new[-1]])
         present = set(ids[window.present()].tolist())
         gone = [u for u in self.stream.ids() if u not in present]
         if gone:  # left the area (stale): its state would only pull a forecast from the past
@@ -189,33 +192,37 @@ class Forecaster:
         times = t + self.leads_s
         raw = self.forecast_xy(w.ue_ids, cur, times)
         disp = bound_speed(raw, self.leads_s, self.fleet.prediction.max_ue_speed_m_s)
-        return _Pending(w.ue_ids, t, cur, times, disp), cur_ll
+        return _Pending(w.ue_ids, t, cur, times, disp, np.full(disp.shape, np.nan)), cur_ll
 
     # -- 2. the guard's record -------------------------------------------------------------
-    def _score(self, p: _Pending, window: Window) -> None:
-        if self.guard is None or window.n_steps == 0:
-            return
-        col = np.clip(np.searchsorted(window.t_s, p.times_s - 1e-6), 0, window.n_steps - 1)
-        hit = np.abs(window.t_s[col] - p.times_s) <= self.fleet.sample_interval_s / 2 + 1e-6
-        rows = {u: i for i, u in enumerate(window.ue_ids)}
-        r = np.array([rows.get(u, -1) for u in p.ue_ids], dtype=np.int64)
-        lat = np.where(r[:, None] >= 0, window.lat[np.maximum(r, 0)][:, col], np.nan)
-        lon = np.where(r[:, None] >= 0, window.lon[np.maximum(r, 0)][:, col], np.nan)
-        x, y = self.frame.to_xy(lat, lon)
-        actual = np.stack([x, y], axis=-1) - p.current_xy[:, None, :]
-        self.guard.update(list(p.ue_ids), p.displacement_m, actual, np.isfinite(actual).all(-1) & hit[None, :])
+    def _outcome(self, ue_ids: tuple[str, ...], xy: Array, t: float) -> None:
+        """Record the sample at ``t`` (positions ``xy`` of ``ue_ids``) in the pending forecasts it answers."""
+        half = self.fleet.sample_interval_s / 2 + 1e-6
+        done = []
+        for p in self._pending:  # a few boundaries at most, not UEs
+            hit = np.flatnonzero(np.abs(p.times_s - t) <= half)
+            if hit.size:
+                rows = {u: i for i, u in enumerate(ue_ids)}
+                r = np.array([rows.get(u, -1) for u in p.ue_ids], dtype=np.int64)
+                got = np.where((r >= 0)[:, None], xy[np.maximum(r, 0)], np.nan)
+                for s in hit:
+                    fill = np.isnan(p.actual_xy[:, s, 0])
+                    p.actual_xy[fill, s] = got[fill]
+            if t >= p.times_s[-1] - 1e-9:
+                done.append(p)
+        for p in done:
+            self._pending.remove(p)
+            if self.guard is not None:
+                actual = p.actual_xy - p.current_xy[:, None, :]
+                self.guard.update(list(p.ue_ids), p.displacement_m, actual, np.isfinite(actual).all(-1))
 
     # -- 3. the period's samples -----------------------------------------------------------
     def decide(self, window: Window, t_decide: float) -> Prediction:
-        """Everything one decision needs from prediction (module docstring, steps 1-3)."""
-        if self._anchor is None:
-            self._anchor = t_decide
-        self.observe(window, t_decide)
-        done = [p for p in self._pending if p.times_s[-1] <= t_decide + 1e-6]
-        for p in done:
-            self._score(p, window)
+        """Everything one decision needs from prediction (module docstring, steps 1-3). ``window`` holds the
+        samples since the previous call (more is fine: samples already seen are skipped)."""
+        self.observe(window, anchor_s=t_decide, t_decide=t_decide)
         pend, cur_ll = self._forecast(window, t_decide)
-        self._pending = [p for p in self._pending if p not in done] + [pend]
+        self._pending.append(pend)
         factor = self.guard.weights(list(pend.ue_ids), self.leads_s.size) if self.guard is not None else None
         shrunk = pend.displacement_m if factor is None else pend.displacement_m * factor[..., None]
         pos = pend.current_xy[:, None, :] + shrunk

@@ -171,7 +171,7 @@ def _clean_ues(ue_latlon: ArrayLike, notes: list[str]) -> NDArray[np.float64]:
     """(N, 2) or (N, S, 2) degrees -> (N', S, 2) with the UEs that have any bad coordinate dropped (noted)."""
     ue = np.asarray(ue_latlon, dtype=float)
     if ue.size == 0:
-        return np.zeros((0, 1, 2))
+        return np.zeros((0, ue.shape[1] if ue.ndim == 3 else 1, 2))
     if ue.ndim == 2 and ue.shape[1] == 2:
         ue = ue[:, None, :]
     if ue.ndim != 3 or ue.shape[2] != 2:
