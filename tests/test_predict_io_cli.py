@@ -92,7 +92,7 @@ def test_cli_train_eval_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     )
     assert main(["predict", "eval", "--model", str(model), "--data", data, "--stride", "40", "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
-    assert set(res["models"]) == {"last", "cv", "cv30", "kalman", "esn"}
+    assert set(res["models"]) == {"last", "cv", "cv30", "kalman", "esn", "ridge"}  # ridge: the reservoir ablation
     assert res["users"] == sorted(out["test_users"])  # held-out users by default
     for m in res["models"].values():
         assert {"ade_m", "fde_m", "rmse_deg", "rmse_m", "by_horizon", "by_speed"} <= set(m)

@@ -32,10 +32,14 @@ def test_registry_holds_the_known_kinds_and_each_honours_the_protocol(tmp_path: 
     assert {"esn", "cv", "last", "kalman"} <= set(registry.names())
     X, Y = _walks()
     for name, kind in registry.kinds().items():
-        model = kind.from_spec("", Y.shape[1])
-        assert isinstance(model, Predictor), name
-        if name != "esn":  # a baseline spec follows the asked horizon; the shipped ESN keeps its own (100)
-            assert model.output_steps() == Y.shape[1]
+        try:
+            model = kind.from_spec("", Y.shape[1])
+        except ValueError:  # a kind that needs a model file (ridge:PATH.npz)
+            model = None
+        if model is not None:
+            assert isinstance(model, Predictor), name
+            if name != "esn":  # a baseline spec follows the asked horizon; the shipped ESN keeps its own (100)
+                assert model.output_steps() == Y.shape[1]
         fresh = kind.cls(**kind.train_params)
         fresh.set_params(**{k: v for k, v in fresh.get_params().items() if k == "horizon_steps"})
         fitted = fresh.fit(X, Y)
@@ -128,3 +132,29 @@ def test_a_file_that_inflates_past_the_limit_is_refused_before_loading(
     with pytest.raises(InputError, match=r"bomb\.npz: members decompress to 4 MiB, more than the 1 MiB"):
         load_model(bomb)
     assert not loaded
+
+
+def test_the_reservoir_ablation_is_the_esn_readout_without_reservoir(tmp_path: Path) -> None:
+    """Exact on straight lines of any speed and heading (normalised inputs, residual over extrapolation),
+    the same predictions streamed as in batch, and built from a fitted ESN's own settings."""
+    from gcs.predict.esn import EchoStateNetwork
+    from gcs.predict.ridge import DelayLineReadout
+    from gcs.predict.streaming import StreamingPredictor
+
+    rng = np.random.default_rng(4)
+    ang, spd = rng.uniform(-np.pi, np.pi, 20), rng.uniform(1.0, 40.0, 20)
+    k = np.arange(-39, 11, dtype=float)
+    path = (spd * 3.0)[:, None, None] * k[None, :, None] * np.stack([np.cos(ang), np.sin(ang)], -1)[:, None, :]
+    X, Y = path[:, :40], path[:, 40:]
+    m = DelayLineReadout(lags=5, ridge=1e-6).fit(X, Y)
+    assert np.abs(m.predict(X) - Y).max() < 1e-6
+    Xw, Yw = _walks(10)
+    w = DelayLineReadout(lags=4, dtype="float64").fit(Xw, Yw)
+    sp = StreamingPredictor(w)
+    for t in range(Xw.shape[1]):
+        sp.update([f"u{i}" for i in range(len(Xw))], Xw[:, t])
+    assert np.allclose(sp.predict([f"u{i}" for i in range(len(Xw))]) - Xw[:, -1:], w.predict(Xw), atol=1e-9)
+    esn = EchoStateNetwork(n_reservoir=10, ema_beta=0.1, ridge=0.5, speed_bins_mps=(2.0,)).fit(Xw, Yw)
+    abl = registry.ablations(esn)["ridge"]
+    assert isinstance(abl, DelayLineReadout) and abl.ema_beta == 0.1 and abl.ridge == 0.5
+    assert abl.speed_bins_mps == (2.0,)

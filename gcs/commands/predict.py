@@ -217,6 +217,29 @@ def _models_for_eval(args: argparse.Namespace) -> tuple[dict[str, Predictor], st
     return models, name, meta
 
 
+def _fitted_ablations(args: argparse.Namespace, model: Predictor, meta: dict[str, Any]) -> dict[str, Predictor]:
+    """The registered ablations of ``model`` (the ESN without its reservoir), fitted on the model's own training
+    users of ``--data``; none (with a note) when those users are not in the data."""
+    from gcs.predict import registry
+
+    todo = registry.ablations(model)
+    if not todo or args.no_ablation:
+        return {}
+    users = list(meta.get("train_users") or [])
+    try:
+        tr = _load(args, users) if users else None
+    except InputError as err:
+        tr = None
+        print(f"note: no ablation: the model's training users are not in --data ({err})", file=sys.stderr)
+    if tr is None or len(tr) == 0:
+        return {}
+    out = {}
+    for k, m in todo.items():
+        out[k] = m.fit(tr.X_m, tr.Y_m)
+        print(f"ablation {k}: fitted on {len(tr)} windows of the model's training users", file=sys.stderr)
+    return out
+
+
 def _tuned_baselines(meta: dict[str, Any]) -> dict[str, dict[str, Any]]:
     """Baseline parameters fitted at training time (``baseline_params``; older files: ``kalman_q_over_r``)."""
     if "baseline_params" in meta:
@@ -260,7 +283,7 @@ def _table(res: dict) -> str:
 def cmd_eval(args: argparse.Namespace) -> int:
     from gcs.predict.evaluate import evaluate_predictions
 
-    models, _, meta = _models_for_eval(args)
+    models, name, meta = _models_for_eval(args)
     users = _eval_users(args, meta)
     w = _load(args, users)
     if meta.get("split") == "chrono" and meta.get("chrono_cut_s") is not None:
@@ -268,6 +291,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         w = w.subset(keep)
         if len(w) == 0:
             raise InputError("no windows after the model's chronological cut")
+    models.update(_fitted_ablations(args, models[name], meta))
     preds = {k: m.predict(w.X_m, progress=not args.json)[:, : args.horizon] for k, m in models.items()}
     res = evaluate_predictions(preds, w)
     res["users"] = sorted(set(w.ue_id.tolist()))
@@ -492,6 +516,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     _data_args(e)
     e.add_argument("--model", required=True, help=f"model .npz, or a spec: {registry.spec_help()}")
+    e.add_argument(
+        "--no-ablation",
+        action="store_true",
+        help="skip the ablations (for an ESN: the same readout on the raw input history, no reservoir)",
+    )
     e.set_defaults(func=cmd_eval)
 
     pl = ps.add_parser(

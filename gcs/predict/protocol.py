@@ -98,3 +98,5 @@ class PredictorKind:
     baselines: Mapping[str, Callable[[int], Predictor]] = field(default_factory=dict)
     plotted: tuple[str, ...] = ()
     styles: Mapping[str, Mapping[str, str]] = field(default_factory=dict)
+    ablates: tuple[str, ...] = ()
+    from_model: Callable[[Predictor], Predictor] | None = None

@@ -57,3 +57,8 @@ def plotted_baselines() -> list[str]:
 
 def styles() -> dict[str, dict[str, str]]:
     return {name: dict(style) for k in kinds().values() for name, style in k.styles.items()}
+
+
+def ablations(model: Predictor) -> dict[str, Predictor]:
+    """Unfitted ablations of a fitted model (kinds whose ``ablates`` names its kind), by kind name."""
+    return {k.name: k.from_model(model) for k in kinds().values() if model.kind in k.ablates and k.from_model}
