@@ -324,10 +324,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
         w = _load(args, _eval_users(args, meta))
         shown = [main] + [k for k in registry.plotted_baselines() if k in models and k != main]
         preds = {k: models[k].predict(w.X_m)[:, : args.horizon] for k in shown}
-        err = np.linalg.norm(preds[main] - w.Y_m, axis=-1).mean(axis=1)
+        ade = np.linalg.norm(preds[main] - w.Y_m, axis=-1).mean(axis=1)
         moving = np.linalg.norm(w.Y_m[:, -1], axis=-1) > 100.0
         cand = np.flatnonzero(moving) if moving.any() else np.arange(len(w))
-        idx = args.index if args.index is not None else int(cand[np.argsort(err[cand])[len(cand) // 2]])
+        idx = args.index if args.index is not None else int(cand[np.argsort(ade[cand])[len(cand) // 2]])
         if not 0 <= idx < len(w):
             raise InputError(f"--index {idx}: out of range (0..{len(w) - 1})")
         plots.plot_lonlat(w, preds, idx, out / "lonlat.png")

@@ -214,7 +214,8 @@ class Forecaster:
             self._pending.remove(p)
             if self.guard is not None:
                 actual = p.actual_xy - p.current_xy[:, None, :]
-                self.guard.update(list(p.ue_ids), p.displacement_m, actual, np.isfinite(actual).all(-1))
+                known = np.asarray(np.isfinite(actual).all(axis=-1), dtype=bool)
+                self.guard.update(list(p.ue_ids), p.displacement_m, actual, known)
 
     # -- 3. the period's samples -----------------------------------------------------------
     def decide(self, window: Window, t_decide: float) -> Prediction:

@@ -24,6 +24,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -88,7 +89,7 @@ class Plan:
     unassigned: tuple[str, ...]  # UAV ids with no target (why: in notes)
     notes: tuple[str, ...]  # what safety changed and why
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """JSON-ready: the shape ``gcs plan --json`` prints."""
         return {
             "targets": [{"id": i, **asdict(t)} for i, t in enumerate(self.targets)],
@@ -102,7 +103,7 @@ class Plan:
 
 
 @lru_cache(maxsize=8)
-def _cached_fence(inclusion: tuple, exclusions: tuple, margin_m: float) -> Fence:
+def _cached_fence(inclusion: tuple[Any, ...], exclusions: tuple[Any, ...], margin_m: float) -> Fence:
     return Fence(inclusion, exclusions, margin_m)
 
 
@@ -179,7 +180,8 @@ def _clean_ues(ue_latlon: ArrayLike, notes: list[str]) -> NDArray[np.float64]:
     good = (np.isfinite(ue).all(axis=2) & (np.abs(ue[..., 0]) <= 90.0) & (np.abs(ue[..., 1]) <= 180.0)).all(axis=1)
     if not good.all():
         notes.append(f"skipped {int((~good).sum())} UE position(s) with non-finite or out-of-range coordinates")
-    return ue[good]
+    out: NDArray[np.float64] = ue[good]
+    return out
 
 
 def merge_equal_samples(
@@ -195,8 +197,8 @@ def merge_equal_samples(
     cols, inverse = np.unique(traj.transpose(1, 0, 2).reshape(traj.shape[1], -1), axis=0, return_inverse=True)
     if len(cols) == traj.shape[1]:
         return traj, weights
-    merged = np.bincount(np.asarray(inverse).reshape(-1), weights=weights, minlength=len(cols))
-    return cols.reshape(len(cols), traj.shape[0], 2).transpose(1, 0, 2), merged
+    merged = np.bincount(np.asarray(inverse).reshape(-1), weights=weights, minlength=len(cols)).astype(float)
+    return np.asarray(cols, dtype=float).reshape(len(cols), traj.shape[0], 2).transpose(1, 0, 2), merged
 
 
 @dataclass(frozen=True)
@@ -270,16 +272,17 @@ def _legs(
         notes.append(
             f"{ids[i]}: straight leg to target(s) {', '.join(map(str, bad))} leaves the allowed area (exclusion zone or fence edge)"
         )
-    for i in np.flatnonzero(~check.allowed.all(axis=1)):
-        bad = np.flatnonzero(~check.allowed[i])
+    for row in np.flatnonzero(~check.allowed.all(axis=1)):
+        k = int(row)
+        bad = np.flatnonzero(~check.allowed[k])
         if len(bad) == len(tgt_ll):
-            j = int(bad[np.argmin(check.need_j[i, bad])])
+            j = int(bad[np.argmin(check.need_j[k, bad])])
             notes.append(
-                f"{ids[i]}: battery {uavs[i].battery_pct:.0f}% cannot afford any target ({check.reason(i, j)})"
+                f"{ids[k]}: battery {uavs[k].battery_pct:.0f}% cannot afford any target ({check.reason(k, j)})"
             )
         else:
             notes.append(
-                f"{ids[i]}: battery excludes target(s) {', '.join(map(str, bad))} ({check.reason(i, int(bad[0]))})"
+                f"{ids[k]}: battery excludes target(s) {', '.join(map(str, bad))} ({check.reason(k, int(bad[0]))})"
             )
     allowed = check.allowed & path_ok
     for i in np.flatnonzero(~allowed.any(axis=1) & check.allowed.any(axis=1)):

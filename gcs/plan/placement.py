@@ -292,7 +292,8 @@ def sample_weights(weights: ArrayLike | None, n_samples: int) -> NDArray[np.floa
     w = np.asarray(weights, dtype=float).reshape(-1)
     if w.shape != (n_samples,) or not np.all(np.isfinite(w)) or (w < 0).any() or w.sum() <= 0:
         raise ValueError(f"weights must be {n_samples} finite non-negative numbers with a positive sum, got {w}")
-    return w / w.sum()
+    out: NDArray[np.float64] = w / w.sum()
+    return out
 
 
 def served_over_time(

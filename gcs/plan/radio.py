@@ -91,7 +91,10 @@ def coverage_radius_m(altitude_m: float, placement: Placement) -> float:
         return float(placement.coverage_radius_m)
     env = environment(placement.environment)
     budget = placement.max_path_loss_db
-    excess = lambda r: float(mean_path_loss_db(altitude_m, r, placement.carrier_hz, env)) - budget  # noqa: E731
+
+    def excess(r: float) -> float:
+        return float(mean_path_loss_db(altitude_m, r, placement.carrier_hz, env)) - budget
+
     if excess(0.0) >= 0.0:
         raise InputError(
             f"placement.max_path_loss_db: {budget} dB is not reached even straight below a UAV-BS at {altitude_m} m "

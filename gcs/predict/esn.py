@@ -61,7 +61,7 @@ from gcs.predict.protocol import PredictorKind
 MODES = ("direct", "autoregressive")
 
 
-def _check_xy(X: NDArray, Y: NDArray | None = None) -> None:
+def _check_xy(X: NDArray[Any], Y: NDArray[Any] | None = None) -> None:
     if X.ndim != 3 or X.shape[2] != 2 or X.shape[1] < 2:
         raise ValueError(f"X must have shape (n_windows, history_steps >= 2, 2), got {X.shape}")
     if Y is not None and (Y.ndim != 3 or Y.shape[2] != 2 or Y.shape[0] != X.shape[0]):
@@ -232,7 +232,7 @@ class EchoStateNetwork:
         pre = np.tanh(self._W_aug @ z).T
         return ((1.0 - self._leak) * x + self._leak * pre).astype(self.dtype), u
 
-    def run(self, X: NDArray[np.float64], keep_every: int = 0, keep_from: int = 0):
+    def run(self, X: NDArray[np.float64], keep_every: int = 0, keep_from: int = 0) -> Any:
         """States after consuming each window's sequence (n, T+1, 2) from a fresh start: ``(x, kin, u)``.
 
         Same maths as repeated :meth:`step`, but the encoder runs over whole sequences
@@ -279,7 +279,7 @@ class EchoStateNetwork:
 
     def accumulate(
         self, X: NDArray[np.float64], Y: NDArray[np.float64], progress: bool = False
-    ) -> tuple[NDArray, NDArray, float, NDArray]:
+    ) -> tuple[NDArray[Any], NDArray[Any], NDArray[Any], NDArray[Any]]:
         """Normal equations ``(A, B, weight_sum, log_scales)`` over ``X, Y`` in chunks of ``chunk_size`` windows.
 
         Separate from :meth:`solve` so a search can try many ``ridge`` values on one pass.
@@ -337,22 +337,24 @@ class EchoStateNetwork:
             return np.zeros(log_scale.shape[0], dtype=np.int64)
         return np.searchsorted(np.asarray(self.speed_bins_mps), np.exp(2.0 * log_scale), side="right")
 
-    def solve(self, A: NDArray, B: NDArray, rows: NDArray, log_scales: NDArray) -> EchoStateNetwork:
+    def solve(self, A: NDArray[Any], B: NDArray[Any], rows: NDArray[Any], log_scales: NDArray[Any]) -> EchoStateNetwork:
         """Per speed bin ``W_out = (A / rows + ridge I)^-1 B / rows``; a bin without samples gets the pooled readout."""
         rows = np.atleast_1d(np.asarray(rows, dtype=float))
         if rows.sum() <= 0:
             raise ValueError("no training samples (history too short for the washout?)")
 
-        def one(a: NDArray, b: NDArray, r: float) -> NDArray:
+        def one(a: NDArray[Any], b: NDArray[Any], r: float) -> NDArray[Any]:
             a = a / r
             a[np.diag_indices_from(a)] += self.ridge_value()
             try:
-                return scipy.linalg.solve(a, b / r, assume_a="pos")
+                out: NDArray[Any] = scipy.linalg.solve(a, b / r, assume_a="pos")
             except (np.linalg.LinAlgError, scipy.linalg.LinAlgError):
-                return np.linalg.lstsq(a, b / r, rcond=None)[0]
+                out = np.linalg.lstsq(a, b / r, rcond=None)[0]
+            return out
 
-        pooled = one(A.sum(axis=0), B.sum(axis=0), rows.sum()) if (rows <= 0).any() else None
-        self.W_out_ = np.stack([one(A[b], B[b], rows[b]) if rows[b] > 0 else pooled for b in range(A.shape[0])])
+        empty = rows <= 0
+        pooled = one(A.sum(axis=0), B.sum(axis=0), float(rows.sum())) if empty.any() else np.zeros(0)
+        self.W_out_ = np.stack([pooled if empty[b] else one(A[b], B[b], float(rows[b])) for b in range(A.shape[0])])
         self.log_scale_range_ = (
             np.quantile(log_scales, [0.005, 0.995]) if log_scales.size else np.array([-np.inf, np.inf])
         )
@@ -363,7 +365,8 @@ class EchoStateNetwork:
         """``f @ W_out`` with each row's speed-bin readout (one product per bin, not per UE)."""
         F = self.features(x, u)
         if self.W_out_.shape[0] == 1:
-            return F @ self.W_out_[0]
+            one: NDArray[np.float64] = F @ self.W_out_[0]
+            return one
         bins = self._bins(u[:, 2])
         out = np.empty((F.shape[0], self.W_out_.shape[2]))
         for b in range(self.W_out_.shape[0]):
@@ -372,7 +375,9 @@ class EchoStateNetwork:
                 out[sel] = F[sel] @ self.W_out_[b]
         return out
 
-    def _ar_samples(self, Xc: NDArray, Yc: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    def _ar_samples(
+        self, Xc: NDArray[Any], Yc: NDArray[Any]
+    ) -> tuple[NDArray[Any], NDArray[Any], NDArray[Any], NDArray[Any]]:
         """Teacher-forced one-step samples over history + future (every ``ar_every`` steps after ``washout``)."""
         seq = np.concatenate([Xc, Yc], axis=1)
         D = np.diff(seq, axis=1)
@@ -437,7 +442,8 @@ class EchoStateNetwork:
 
     def _outside(self, u: NDArray[np.float64]) -> NDArray[np.bool_]:
         lo, hi = self.log_scale_range_
-        return (u[:, 2] < lo) | (u[:, 2] > hi)
+        out: NDArray[np.bool_] = (u[:, 2] < lo) | (u[:, 2] > hi)
+        return out
 
     def predict(self, X: NDArray[np.float64], progress: bool = False) -> NDArray[np.float64]:
         """Future positions (n, horizon_steps, 2) in metres relative to each window's last point."""
@@ -462,7 +468,7 @@ class EchoStateNetwork:
         return out
 
     # ------------------------------------------------------------------ persistence
-    def state_arrays(self) -> dict[str, NDArray]:
+    def state_arrays(self) -> dict[str, NDArray[Any]]:
         """Learned arrays for :mod:`gcs.predict.model_io` (sparse ``W`` as CSR parts)."""
         return {
             "W_in": self.W_in_,

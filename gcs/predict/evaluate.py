@@ -36,8 +36,13 @@ def _hkey(minutes: float) -> str:
 
 
 def _block(
-    pred: NDArray, w: Windows, wts: NDArray, pred_deg: NDArray, true_deg: NDArray, horizons: dict[str, int]
-) -> dict:
+    pred: NDArray[Any],
+    w: Windows,
+    wts: NDArray[Any],
+    pred_deg: NDArray[Any],
+    true_deg: NDArray[Any],
+    horizons: dict[str, int],
+) -> dict[str, Any]:
     true = w.Y_m
     out: dict[str, Any] = {
         "windows": int(len(w)),
@@ -58,7 +63,7 @@ def _block(
     return out
 
 
-def evaluate_predictions(preds: dict[str, NDArray], w: Windows, per_user: bool = True) -> dict:
+def evaluate_predictions(preds: dict[str, NDArray[Any]], w: Windows, per_user: bool = True) -> dict[str, Any]:
     """Metrics of precomputed predictions ``preds[name]`` (n, horizon, 2) against ``w.Y_m``."""
     F = w.Y_m.shape[1]
     horizons = {_hkey(m): min(F, int(round(m * 60.0 / w.step_s))) for m in HORIZONS_MIN}
@@ -89,7 +94,7 @@ def evaluate_predictions(preds: dict[str, NDArray], w: Windows, per_user: bool =
     return result
 
 
-def evaluate(models: dict[str, Any], w: Windows, progress: bool = False) -> dict:
+def evaluate(models: dict[str, Any], w: Windows, progress: bool = False) -> dict[str, Any]:
     """Predict with each (fitted) model on ``w`` and score them side by side."""
     return evaluate_predictions({k: m.predict(w.X_m, progress=progress) for k, m in models.items()}, w)
 
@@ -103,7 +108,7 @@ def user_folds(users: list[str], n_folds: int | None = None) -> list[list[str]]:
 
 def leave_users_out(
     make_models: Callable[[], dict[str, Any]], w: Windows, folds: list[list[str]], progress: bool = False
-) -> dict:
+) -> dict[str, Any]:
     """Fit fresh models on all users but a fold, predict that fold; score the pooled held-out predictions.
 
     Every window is predicted by a model that never saw its user. The result has
@@ -111,7 +116,7 @@ def leave_users_out(
     """
     from tqdm import tqdm
 
-    preds: dict[str, NDArray] = {}
+    preds: dict[str, NDArray[Any]] = {}
     for fold in tqdm(folds, desc="leave-users-out", unit="fold", disable=not progress, file=sys.stderr):
         test = np.isin(w.ue_id, fold)
         if not test.any() or test.all():

@@ -20,6 +20,7 @@ with ``h`` the unit heading of ``v``, ``h_perp`` it rotated +90 degrees and
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -92,7 +93,7 @@ def encode(kin: KinState, d: NDArray[np.float64], step_s: float, beta: float) ->
 
 def encode_sequence(
     D: NDArray[np.float64], step_s: float, beta: float, normalise: bool = True
-) -> tuple[NDArray, NDArray, NDArray, KinState]:
+) -> tuple[NDArray[Any], NDArray[Any], NDArray[Any], KinState]:
     """:func:`encode` over whole sequences at once (the EMAs as IIR filters along time).
 
     ``D`` (n, T, 2) displacements from a fresh state. Returns ``U`` (n, T, 4) inputs,

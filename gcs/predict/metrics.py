@@ -11,24 +11,27 @@ positions get weight ``turn_weight`` relative to 1 for the others.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
 SLOW_MPS = 2.0
 
 
-def errors_m(pred: NDArray, true: NDArray) -> NDArray:
+def errors_m(pred: NDArray[Any], true: NDArray[Any]) -> NDArray[Any]:
     """Euclidean error (n, steps) in metres."""
-    return np.linalg.norm(np.asarray(pred) - np.asarray(true), axis=-1)
+    out: NDArray[Any] = np.linalg.norm(np.asarray(pred) - np.asarray(true), axis=-1)
+    return out
 
 
-def ade_m(pred: NDArray, true: NDArray, steps: int | None = None) -> float:
+def ade_m(pred: NDArray[Any], true: NDArray[Any], steps: int | None = None) -> float:
     """Average displacement error over the first ``steps`` predicted positions (all if None)."""
     e = errors_m(pred, true)[:, :steps]
     return float(e.mean()) if e.size else float("nan")
 
 
-def fde_m(pred: NDArray, true: NDArray, steps: int | None = None) -> float:
+def fde_m(pred: NDArray[Any], true: NDArray[Any], steps: int | None = None) -> float:
     """Final displacement error at step ``steps`` (the last one if None)."""
     e = errors_m(pred, true)
     if e.size == 0:
@@ -37,13 +40,13 @@ def fde_m(pred: NDArray, true: NDArray, steps: int | None = None) -> float:
 
 
 def turn_weights(
-    X: NDArray,
-    Y: NDArray,
+    X: NDArray[Any],
+    Y: NDArray[Any],
     turn_deg: float = 60.0,
     turn_weight: float = 0.5,
     turn_chunk_steps: int = 10,
     turn_min_move_m: float = 15.0,
-) -> NDArray:
+) -> NDArray[Any]:
     """Eq. 3 weights (n, steps), summing to 1: positions after an unexpected turn count ``turn_weight``."""
     X = np.asarray(X, dtype=float)
     Y = np.asarray(Y, dtype=float)
@@ -62,10 +65,11 @@ def turn_weights(
     for j in range(after.shape[1]):
         flag[:, j * c : (j + 1) * c] = after[:, j : j + 1]
     w = np.where(flag, turn_weight, 1.0)
-    return w / w.sum()
+    out: NDArray[Any] = w / w.sum()
+    return out
 
 
-def weighted_rmse(pred: NDArray, true: NDArray, weights: NDArray | None = None) -> float:
+def weighted_rmse(pred: NDArray[Any], true: NDArray[Any], weights: NDArray[Any] | None = None) -> float:
     """Eq. 3: ``sqrt(sum w_i ||y_i - yhat_i||^2)``; uniform weights if none are given."""
     sq = (np.asarray(pred, dtype=float) - np.asarray(true, dtype=float)) ** 2
     sq = sq.sum(axis=-1)
@@ -75,14 +79,15 @@ def weighted_rmse(pred: NDArray, true: NDArray, weights: NDArray | None = None) 
     return float(np.sqrt((w * sq).sum()))
 
 
-def history_speed_mps(X: NDArray, step_s: float, chunk_steps: int = 10) -> NDArray:
+def history_speed_mps(X: NDArray[Any], step_s: float, chunk_steps: int = 10) -> NDArray[Any]:
     """Mean speed over the history from 30 s chunk displacements (robust to GPS jitter of a standing UE)."""
     X = np.asarray(X, dtype=float)
     a = X[:, ::chunk_steps]
     d = np.linalg.norm(np.diff(a, axis=1), axis=-1)
-    return d.mean(axis=1) / (chunk_steps * step_s)
+    out: NDArray[Any] = d.mean(axis=1) / (chunk_steps * step_s)
+    return out
 
 
-def speed_class(X: NDArray, step_s: float) -> NDArray[np.str_]:
+def speed_class(X: NDArray[Any], step_s: float) -> NDArray[np.str_]:
     """``"slow"`` (< 2 m/s over the history) or ``"fast"`` per window."""
     return np.where(history_speed_mps(X, step_s) < SLOW_MPS, "slow", "fast")

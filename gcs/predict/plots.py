@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,7 +25,7 @@ def _style(name: str) -> dict[str, str]:
     return styles.get(name, styles.get(name.split("-")[0], {}))
 
 
-def _plt():
+def _plt() -> Any:
     try:
         import matplotlib
 
@@ -35,7 +36,7 @@ def _plt():
     return plt
 
 
-def plot_lonlat(w: Windows, preds: dict[str, NDArray], index: int, path: str | Path) -> None:
+def plot_lonlat(w: Windows, preds: dict[str, NDArray[Any]], index: int, path: str | Path) -> None:
     """Two panels (longitude, latitude) vs prediction step for window ``index``."""
     plt = _plt()
     true = w.to_latlon(w.Y_m[index : index + 1])[0]
@@ -56,7 +57,7 @@ def plot_lonlat(w: Windows, preds: dict[str, NDArray], index: int, path: str | P
     plt.close(fig)
 
 
-def plot_track(w: Windows, preds: dict[str, NDArray], index: int, path: str | Path) -> None:
+def plot_track(w: Windows, preds: dict[str, NDArray[Any]], index: int, path: str | Path) -> None:
     """Map-style plot in local metres (east/north) of one window."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(5.5, 5.5))
@@ -76,7 +77,7 @@ def plot_track(w: Windows, preds: dict[str, NDArray], index: int, path: str | Pa
     plt.close(fig)
 
 
-def plot_error_curves(w: Windows, preds: dict[str, NDArray], path: str | Path, title: str = "") -> None:
+def plot_error_curves(w: Windows, preds: dict[str, NDArray[Any]], path: str | Path, title: str = "") -> None:
     """Mean Euclidean error (m) vs look-ahead time for every model."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
@@ -93,7 +94,7 @@ def plot_error_curves(w: Windows, preds: dict[str, NDArray], path: str | Path, t
     plt.close(fig)
 
 
-def plot_size_study(study: dict, path: str | Path) -> None:
+def plot_size_study(study: dict[str, Any], path: str | Path) -> None:
     """ADE (m) and eq. 3 RMSE (deg) vs N_x from a ``gcs predict study --json`` result; baselines as lines."""
     plt = _plt()
     sizes = [int(s) for s in study["sizes"]]

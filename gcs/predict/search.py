@@ -13,6 +13,7 @@ import sys
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from gcs.data.windows import Windows
 from gcs.predict.esn import EchoStateNetwork
@@ -31,7 +32,9 @@ def draw(rng: np.random.Generator) -> dict[str, float]:
     }
 
 
-def score_config(params: dict[str, Any], w: Windows, folds: list[list[str]], ridges=RIDGES) -> np.ndarray:
+def score_config(
+    params: dict[str, Any], w: Windows, folds: list[list[str]], ridges: tuple[float, ...] = RIDGES
+) -> NDArray[np.float64]:
     """Held-out ADE (m) for each ridge, pooled over the folds."""
     err_sum = np.zeros(len(ridges))
     count = 0
@@ -68,7 +71,9 @@ def random_search(
     folds = user_folds(sorted(set(w.ue_id.tolist())), n_folds)
     base = {"n_reservoir": n_reservoir, "seed": seed, **(base or {})}
     trials = []
-    candidates = [{}] + [draw(rng) for _ in range(max(0, n_trials - 1))]  # trial 0: the current defaults
+    candidates: list[dict[str, float]] = [{}] + [
+        draw(rng) for _ in range(max(0, n_trials - 1))
+    ]  # trial 0: the current defaults
     for cand in tqdm(candidates, desc="ESN search", unit="trial", disable=not progress, file=sys.stderr):
         params = {**base, **cand}
         ade = score_config(params, w, folds)

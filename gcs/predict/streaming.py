@@ -37,7 +37,7 @@ class StreamingPredictor:
         self.model = model
         #: the model advances its own per-UE state (the ESN); otherwise a ring buffer of positions is re-predicted
         self.stateful: StatefulPredictor | None = model if isinstance(model, StatefulPredictor) else None
-        self.history_steps = int(history_steps or getattr(model, "history_steps_", 300))
+        self.history_steps = int(history_steps) if history_steps else int(getattr(model, "history_steps_", 300))
         self._index: dict[str, int] = {}
         self._last = np.zeros((0, 2))
         self._count = np.zeros(0, dtype=np.int64)
