@@ -142,7 +142,7 @@ def main(args: argparse.Namespace) -> int:
         speedup=speed,
     )
     log_path = args.log if args.log is not None else (None if args.dry_run else f"flight-{fleet.name}.jsonl")
-    log = FlightLog(log_path)
+    log = FlightLog(log_path, keep_records=False)  # the service may run for days: records go to the file only
     ex = DryFleet(fleet, log) if args.dry_run else LiveFleet(fleet, log)
     if not args.dry_run:
         quiet_mavsdk()

@@ -47,11 +47,16 @@ def _clean(obj: Any) -> Any:
 
 
 class FlightLog:
-    """Append-only JSON-lines writer. ``path=None`` keeps records in memory only (tests, dry-run without --log)."""
+    """Append-only JSON-lines writer. ``path=None`` keeps records in memory only (tests, dry-run without --log).
 
-    def __init__(self, path: str | Path | None, fsync: bool = True) -> None:
+    ``keep_records=False``: do not also keep every record in :attr:`records` (a service running for
+    days would grow without bound; ``gcs fly`` reads nothing back).
+    """
+
+    def __init__(self, path: str | Path | None, fsync: bool = True, keep_records: bool = True) -> None:
         self.path = Path(path) if path is not None else None
         self.fsync = fsync
+        self.keep_records = keep_records
         self.records: list[dict[str, Any]] = []
         self._taps: list[Callable[[dict[str, Any]], None]] = []
         self._fh = None
@@ -64,7 +69,8 @@ class FlightLog:
 
     def write(self, type_: str, **fields: Any) -> dict[str, Any]:
         rec = _clean({"type": type_, "wall_t": round(time.time(), 3), **fields})
-        self.records.append(rec)
+        if self.keep_records:
+            self.records.append(rec)
         if self._fh is not None:
             self._fh.write(json.dumps(rec, separators=(",", ":"), allow_nan=False) + "\n")
             self._fh.flush()
