@@ -1,10 +1,10 @@
 """``gcs bench value``: what prediction buys, measured: schemes against the reactive baseline over many crowds.
 
-Every scheme runs the controller's own dry-run path (:class:`~gcs.fly.controller.Controller`
-with the :class:`~gcs.fly.controller.DryFleet` executor, the same ``plan_period``) on the
-same crowd, and the flight-log report (:func:`gcs.fly.report.build_report`) scores every
-lambda sample after the initial slot on the *actual* UE positions, against the reactive
-baseline (the same planner on the current positions at every decision, same battery model).
+Every scheme runs the controller's own dry-run path (the Controller with the DryFleet
+executor, the same plan_period) on the same crowd, and the flight-log report (the one
+gcs report prints) scores every lambda sample after the initial slot on the actual UE
+positions, against the reactive baseline (the same planner on the current positions at
+every decision, the same battery model).
 Per scenario and period T it prints the mean difference in coverage points +/- its standard
 error over crowds, the wins, and the fraction of the whole-period oracle's headroom captured.
 """
