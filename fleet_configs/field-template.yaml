@@ -9,7 +9,8 @@ sample_window_s: 900.0      # tau: history the predictor needs (the ESN was trai
 exit_action: rtl            # on Ctrl-C / SIGTERM: hold | rtl | land
 
 vehicles:
-  # A telemetry radio on USB (SiK / RFD900): serial://DEVICE:BAUD
+  # A telemetry radio on USB (SiK / RFD900): serial://DEVICE:BAUD. Several vehicles on ONE radio or mesh:
+  # give each the same connection string and its own system_id (ids must be unique per connection).
   - id: bs-alpha
     system_id: 1            # CHANGE: must equal the vehicle's MAV_SYS_ID / SYSID_THISMAV
     connection: serial:///dev/ttyUSB0:57600
@@ -17,6 +18,8 @@ vehicles:
     airframe: x500
     autopilot: px4
   # A companion computer or IP radio forwarding MAVLink to this ground station over UDP.
+  # CHANGE 0.0.0.0 to this station's address on the radio network (never listen on every interface),
+  # and enable MAVLink 2 signing on the link (docs/ops.md, "MAVLink spoofing").
   - id: bs-bravo
     system_id: 2
     connection: udpin://0.0.0.0:14541

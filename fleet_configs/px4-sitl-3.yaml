@@ -1,7 +1,7 @@
 # Three UAV-BSs on real PX4 SITL (SIH, no Gazebo): start them with
 #   sitl/launch/px4_sih.sh --px4 ~/PX4-Autopilot --count 3 --home 39.9845,116.3160,50
 # PX4 instance i has MAV_SYS_ID = i+1 and sends its offboard/API link to UDP 14540+i,
-# so the ground side listens with udpin://0.0.0.0:14540+i. Homes must match PX4_HOME_* of each instance
+# so the ground side listens with udpin://127.0.0.1:14540+i. Homes must match PX4_HOME_* of each instance
 # (the launcher spreads them 5 m apart east of the given point, like below).
 name: px4-sitl-3
 altitude_m: 30.0            # flight altitude above home, the same for every UAV-BS
@@ -13,17 +13,17 @@ exit_action: rtl            # what Ctrl-C / SIGTERM leaves airborne vehicles doi
 vehicles:
   - id: uav1
     system_id: 1
-    connection: udpin://0.0.0.0:14540
+    connection: udpin://127.0.0.1:14540
     home: {lat: 39.98450, lon: 116.31600, alt_amsl_m: 50.0}
     autopilot: px4
   - id: uav2
     system_id: 2
-    connection: udpin://0.0.0.0:14541
+    connection: udpin://127.0.0.1:14541
     home: {lat: 39.98450, lon: 116.31606, alt_amsl_m: 50.0}
     autopilot: px4
   - id: uav3
     system_id: 3
-    connection: udpin://0.0.0.0:14542
+    connection: udpin://127.0.0.1:14542
     home: {lat: 39.98450, lon: 116.31612, alt_amsl_m: 50.0}
     autopilot: px4
 

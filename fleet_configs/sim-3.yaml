@@ -11,15 +11,15 @@ exit_action: rtl            # what Ctrl-C / SIGTERM leaves airborne vehicles doi
 vehicles:
   - id: uav1
     system_id: 1
-    connection: udpin://0.0.0.0:14540
+    connection: udpin://127.0.0.1:14540
     home: {lat: 39.98450, lon: 116.31550, alt_amsl_m: 50.0}
   - id: uav2
     system_id: 2
-    connection: udpin://0.0.0.0:14541
+    connection: udpin://127.0.0.1:14541
     home: {lat: 39.98450, lon: 116.31600, alt_amsl_m: 50.0}
   - id: uav3
     system_id: 3
-    connection: udpin://0.0.0.0:14542
+    connection: udpin://127.0.0.1:14542
     home: {lat: 39.98450, lon: 116.31650, alt_amsl_m: 50.0}
 
 airframes:

@@ -46,6 +46,8 @@ SUB_READY, SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 1, 2, 3, 4,
 MAV_RESULT_UNSUPPORTED_MAV_FRAME = 9  # MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME
 INT32_MAX = 0x7FFFFFFF
 FORCE_MAGIC = 21196
+#: Commands PX4 accepts with target_system 0 (mavlink_receiver.cpp evaluate_target_ok)
+BROADCAST_COMMANDS = (mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION)
 FENCE_CHECK_S = 0.2  # breach check period, simulated seconds
 
 SENSORS = (
@@ -195,6 +197,8 @@ class SimVehicle:
         self.commands: deque[Received] = deque(maxlen=2000)  # recent commands, for tests and logs
         self.statustexts: deque[str] = deque(maxlen=500)
         self.rx_counts: Counter[str] = Counter()  # message types received (what the ground sends)
+        #: commands heard but not for this vehicle, by target system id (shared links, radio meshes)
+        self.ignored_commands: Counter[int] = Counter()
         self.param_reads: deque[str] = deque(maxlen=500)  # names asked with PARAM_REQUEST_READ
         self.link_lost_hook: Callable[[bool], None] | None = None
         self._latlon_cache: tuple[float, float, float, float] | None = None  # (t, lat, lon)
@@ -431,6 +435,7 @@ class SimVehicle:
             return
         ts = getattr(m, "target_system", 0)
         if ts not in (0, self.system_id):
+            self.ignored_commands[int(ts)] += m.get_type() in ("COMMAND_LONG", "COMMAND_INT")
             return
         t = m.get_type()
         self.rx_counts[t] += 1
@@ -438,12 +443,15 @@ class SimVehicle:
             if m.type == mavlink.MAV_TYPE_GCS:
                 self.gcs_heartbeat_wall_s = time.monotonic()
                 self.gcs_link_lost = False
-        elif t == "COMMAND_LONG":
-            self._command(
-                m, int(m.command), None, (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
-            )
-        elif t == "COMMAND_INT":
-            self._command(m, int(m.command), int(m.frame), (m.param1, m.param2, m.param3, m.param4, m.x, m.y, m.z))
+        elif t in ("COMMAND_LONG", "COMMAND_INT"):
+            if not self._command_for_me(int(m.command), ts, int(m.target_component)):
+                self.ignored_commands[int(ts)] += 1  # PX4: silently ignored, no ACK
+            elif t == "COMMAND_LONG":
+                self._command(
+                    m, int(m.command), None, (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
+                )
+            else:
+                self._command(m, int(m.command), int(m.frame), (m.param1, m.param2, m.param3, m.param4, m.x, m.y, m.z))
         elif t.startswith("PARAM_"):
             self._param_message(m)
         elif t.startswith("MISSION_"):
@@ -454,6 +462,13 @@ class SimVehicle:
         elif t == "TIMESYNC":
             if m.tc1 == 0:
                 self.send(self.mav.timesync_encode(time.monotonic_ns(), m.ts1))
+
+    def _command_for_me(self, cmd: int, target_system: int, target_component: int) -> bool:
+        """PX4 ``MavlinkReceiver::evaluate_target_ok``: capability queries may be broadcast (system 0);
+        every other command must name this system, and this component or all components (0)."""
+        if cmd in BROADCAST_COMMANDS:
+            return target_system in (0, self.system_id)
+        return target_system == self.system_id and target_component in (0, self.cfg.component_id)
 
     def _ack(self, m: mavlink.MAVLink_message, command: int, result: int) -> None:
         self.send(self.mav.command_ack_encode(command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()))

@@ -15,9 +15,11 @@ examples:
   gcs sim --count 10 --home 39.9845,116.3155,50 --spread 20
   gcs sim --fleet fleet_configs/sim-3.yaml          # homes, system ids, ports from the fleet file
   gcs sim --count 2 --bat-drain 20 --time-scale 5   # fast drain, physics 5x wall time
+  gcs sim --count 12 --shared-port 14549            # all 12 send to one ground port (radio mesh, PX4 SITL >= 10)
 
 Vehicle i has MAVLink system id i+1 and sends to 127.0.0.1:(base-port+i), like PX4 SITL
-instance i; connect MAVSDK with udpin://0.0.0.0:14540+i. Faults can also be set at run
+instance i; connect MAVSDK with udpin://127.0.0.1:14540+i (one connection per port:
+vehicles that share a port share one link and are told apart by system id). Faults can also be set at run
 time through the SIM_* parameters (see sitl/README.md).
 """
 
@@ -34,6 +36,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--count", type=int, default=None, help="number of vehicles (default 1)")
     src.add_argument("--fleet", metavar="FLEET.yaml", help="take vehicles from a fleet file")
     p.add_argument("--base-port", type=int, default=14540, help="ground port of vehicle 0 (default 14540)")
+    p.add_argument(
+        "--shared-port",
+        type=int,
+        default=None,
+        metavar="P",
+        help="every vehicle sends to this one ground port (each from its own socket, as PX4 SITL instances >= 10); "
+        "the ground side tells them apart by system id",
+    )
     p.add_argument(
         "--home",
         default="47.397742,8.545594,488.0",
@@ -98,6 +108,10 @@ def build_configs(args: argparse.Namespace) -> list:
     faults = faults_from_args(args)
     params = _parse_params(args.param)
     if args.fleet:
+        if args.shared_port is not None:
+            raise InputError(
+                "--shared-port: not with --fleet (give the vehicles the same connection in the fleet file)"
+            )
         fleet = load_fleet(args.fleet)
         try:
             cfgs = specs_from_fleet(fleet, faults, params)
@@ -107,12 +121,15 @@ def build_configs(args: argparse.Namespace) -> list:
         count = 1 if args.count is None else args.count
         if not 1 <= count <= 254:
             raise InputError(f"--count: must be 1..254, got {count}")
-        if not 1024 <= args.base_port <= 65535 - count:
+        if args.shared_port is not None and not 1024 <= args.shared_port <= 65535:
+            raise InputError(f"--shared-port: must be 1024..65535, got {args.shared_port}")
+        if args.shared_port is None and not 1024 <= args.base_port <= 65535 - count:
             raise InputError(f"--base-port: {args.base_port} leaves no room for {count} ports")
         lat, lon, alt = _parse_home(args.home)
         cfgs = specs_from_homes(
             spread_homes(lat, lon, alt, count, args.spread),
             args.base_port,
+            ports=None if args.shared_port is None else [args.shared_port] * count,
             faults=faults,
             params=params,
             log_commands=args.log_commands,
@@ -141,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
         for c in cfgs:
             print(
                 f"vehicle sysid {c.system_id}: home {c.home_lat_deg:.6f},{c.home_lon_deg:.6f},{c.home_alt_amsl_m:.1f} "
-                f"-> udp 127.0.0.1:{c.port}  (MAVSDK: udpin://0.0.0.0:{c.port})",
+                f"-> udp 127.0.0.1:{c.port}  (MAVSDK: udpin://127.0.0.1:{c.port})",
                 file=sys.stderr,
                 flush=True,
             )

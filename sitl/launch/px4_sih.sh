@@ -1,10 +1,13 @@
 #!/usr/bin/env bash
 # Start N PX4 SITL instances with the SIH physics (no Gazebo) from a user's PX4 build, for
-# fleet_configs/px4-sitl-3.yaml. Instance i: MAV_SYS_ID i+1, API link to UDP 14540+i.
+# fleet_configs/px4-sitl-3.yaml or (--count 12) px4-sitl-12.yaml. Instance i: MAV_SYS_ID i+1, API link
+# to UDP 14540+i for i <= 9; instances 10 and up all send to UDP 14549 (PX4's px4-rc.mavlink), which the
+# service shares as one link and tells apart by system id.
 # It records the PIDs it starts in $RUN_DIR/pids and `--stop` kills only those: never a
 # process it did not start.
 #
 # usage: sitl/launch/px4_sih.sh --px4 ~/PX4-Autopilot [--count 3] [--home LAT,LON,ALT] [--spread-m 5]
+#        sitl/launch/px4_sih.sh --px4 ~/PX4-Autopilot --count 12     # fleet_configs/px4-sitl-12.yaml
 #        sitl/launch/px4_sih.sh --stop
 set -euo pipefail
 
@@ -47,6 +50,7 @@ for i in $(seq 0 $((COUNT - 1))); do
       PX4_HOME_LAT="$LAT" PX4_HOME_LON="$LON_I" PX4_HOME_ALT="$ALT" \
       exec "$BIN" -i "$i" -d "$PX4_DIR/build/px4_sitl_default/etc" >out.log 2>err.log ) &
   echo $! >> "$RUN_DIR/pids"
-  echo "px4 instance $i: pid $!, system id $((i + 1)), API link udp 14540+$i=$((14540 + i)), home $LAT,$LON_I,$ALT, log $WD/out.log"
+  PORT=$((i <= 9 ? 14540 + i : 14549))
+  echo "px4 instance $i: pid $!, system id $((i + 1)), API link udp $PORT, home $LAT,$LON_I,$ALT, log $WD/out.log"
 done
 echo "stop them with: $0 --stop"

@@ -1,0 +1,77 @@
+"""Shared links (issue 10): a mixed fleet -- three vehicles on one UDP port, two on their own -- flown
+through real MAVSDK on the built-in SITL.
+
+* Each vehicle gets *its* repositions: what every simulated vehicle received (it acts only on
+  commands whose target system is its own, as PX4's ``evaluate_target_ok``) is exactly what the
+  log says was sent to the fleet-file vehicle with that system id.
+* Silencing the shared link (all three of its vehicles at once) takes out exactly those three:
+  ``link_lost`` for uav1..uav3, none for uav4/uav5, which stay in every plan; all come back.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+
+from gcs.config import parse_fleet
+from gcs.fly.demo import demo_feed, demo_fleet_dict, fly_against_sitl, free_udp_ports
+from gcs.fly.log import FlightLog, read_log
+
+pytestmark = pytest.mark.sitl
+SCALE = 5.0
+SHARED = ("uav1", "uav2", "uav3")
+
+
+def mixed_fleet():
+    shared, own4, own5 = free_udp_ports(3)
+    d = demo_fleet_dict([shared, shared, shared, own4, own5], period_s=30.0)
+    for v in d["vehicles"]:
+        v["connection"] = v["connection"].replace("0.0.0.0", "127.0.0.1")
+    return parse_fleet(d, "<mixed fleet>")
+
+
+def test_mixed_fleet_right_vehicle_right_reposition_and_shared_link_isolation(tmp_path):
+    fleet = mixed_fleet()
+    assert len({v.connection for v in fleet.vehicles}) == 3
+    log = FlightLog(tmp_path / "mixed.jsonl")
+
+    def plans() -> list[dict]:
+        return [r for r in log.records if r["type"] == "plan"]
+
+    async def silence_shared_link(sim, ctl):
+        while not any(p["period"] >= 1 for p in plans()):
+            await asyncio.sleep(0.1)
+        for sid in (1, 2, 3):  # the whole shared link goes quiet, both ways
+            sim.vehicle(sid).set_param("SIM_LINK_LOSS_S", 7.0)
+
+    res = asyncio.run(
+        fly_against_sitl(
+            fleet, demo_feed(fleet, 4, SCALE), log, periods=4, time_scale=SCALE, during=silence_shared_link
+        )
+    )
+    c = read_log(tmp_path / "mixed.jsonl")
+    assert c.complete and c.bad_lines == 0
+    pre = c.first("preflight")["vehicles"]
+    assert all(v["ok"] for v in pre.values()), pre
+
+    # right vehicle, right reposition: simulator side, by target system
+    cmds = [x for x in c.of("command") if x["cmd"] == "reposition" and x["ok"]]
+    by_sid = {v.system_id: v.id for v in fleet.vehicles}
+    for v in res.sim.vehicles:
+        got = [(round(r.params[4] * 1e-7, 6), round(r.params[5] * 1e-7, 6)) for r in v.commands if r.command == 192]
+        sent = [(round(x["lat"], 6), round(x["lon"], 6)) for x in cmds if x["uav"] == by_sid[v.system_id]]
+        assert got == sent and sent, (v.system_id, got, sent)
+    assert len(cmds) >= 10
+
+    # the silenced shared link takes out exactly its vehicles
+    lost = {e["uav"] for e in c.of("safety") if e["kind"] == "link_lost"}
+    back = {e["uav"] for e in c.of("safety") if e["kind"] == "link_back"}
+    assert lost == set(SHARED), c.of("safety")
+    assert back == set(SHARED)
+    t_lost = min(e["wall_t"] for e in c.of("safety") if e["kind"] == "link_lost")
+    t_back = max(e["wall_t"] for e in c.of("safety") if e["kind"] == "link_back")
+    during = [p for p in c.of("plan") if t_lost < p["wall_t"] < t_back]
+    assert during and all(p["available"] == ["uav4", "uav5"] for p in during), during
+    later = [p for p in c.of("plan") if p["wall_t"] > t_back]
+    assert not later or all(set(SHARED) <= set(p["available"]) for p in later)
