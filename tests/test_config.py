@@ -43,7 +43,7 @@ CASES = {
     "duplicate vehicle id": (_set(["vehicles", 1, "id"], "uav1"), "vehicles[1].id: duplicate id 'uav1'"),
     "duplicate system id on one connection": (
         lambda d: (_set(["vehicles", 2, "system_id"], 1)(d), _set(["vehicles", 2, "connection"], _conn(d, 0))(d)),
-        "vehicles[2].system_id: duplicate system id 1 on connection udpin://0.0.0.0:14540 (also used by uav1)",
+        "vehicles[2].system_id: duplicate system id 1 on connection udpin://127.0.0.1:14540 (also used by uav1)",
     ),
     "connection port out of range": (
         _set(["vehicles", 1, "connection"], "udpin://0.0.0.0:99999"),
@@ -59,8 +59,8 @@ CASES = {
     ),
     "unknown connection scheme": (_set(["vehicles", 1, "connection"], "udpx://1.2.3.4:5"), "unknown connection URL"),
     "one port, two connection strings": (
-        _set(["vehicles", 1, "connection"], "udpin://127.0.0.1:14540"),
-        "vehicles[1].connection: udpin://127.0.0.1:14540 listens on the same port as uav1's udpin://0.0.0.0:14540",
+        _set(["vehicles", 1, "connection"], "udpin://0.0.0.0:14540"),
+        "vehicles[1].connection: udpin://0.0.0.0:14540 listens on the same port as uav1's udpin://127.0.0.1:14540",
     ),
     "non-numeric latitude": (_set(["vehicles", 0, "home", "lat"], "north"), "vehicles[0].home.lat"),
     "latitude out of range": (_set(["vehicles", 0, "home", "lat"], 95.0), "vehicles[0].home.lat"),

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import resource
 import statistics
 import subprocess
 import sys
@@ -27,7 +28,8 @@ import yaml
 EPILOG = """examples:
   gcs bench fly
   gcs bench fly --sizes 3,10 --periods 2 --json
-  gcs bench fly --sizes 3,10 --ui     # each size twice: operator view off, then on with a headless chromium
+  gcs bench fly --sizes 10,50,100,250 --links shared    # every vehicle on one UDP port (one MAVSDK link)
+  gcs bench fly --sizes 10,50 --links own               # one port, one MAVSDK instance per vehicle
 """
 
 SITL_MAIN = (
@@ -49,6 +51,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sizes", default="3,10,50", help="comma-separated fleet sizes (default 3,10,50)")
     p.add_argument("--periods", type=int, default=3, help="periods per size (default 3)")
     p.add_argument("--time-scale", type=float, default=5.0, help="simulated seconds per wall second (default 5)")
+    p.add_argument(
+        "--links",
+        choices=("own", "shared"),
+        default="own",
+        help="own: a UDP port (and MAVSDK link) per vehicle; shared: all vehicles on one port (default own)",
+    )
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument(
         "--ui",
@@ -58,13 +66,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
-def _one(n: int, periods: int, scale: float, workdir: Path, ui: bool = False) -> dict:
+def _one(n: int, periods: int, scale: float, workdir: Path, links: str = "own") -> dict:
     from gcs.config import parse_fleet
     from gcs.fly.controller import Controller, LiveFleet, RunOptions, default_executor_threads
     from gcs.fly.demo import demo_feed, demo_fleet_dict, free_udp_ports
     from gcs.fly.log import FlightLog
+    from gcs.fly.vehicle import MAVSDK_EVENTS
 
-    data = demo_fleet_dict(free_udp_ports(n), ues=max(60, 10 * n), spacing_m=8.0)
+    ports = free_udp_ports(n) if links == "own" else free_udp_ports(1) * n
+    data = demo_fleet_dict(ports, ues=max(60, 10 * n), spacing_m=8.0)
+    for v in data["vehicles"]:
+        v["connection"] = v["connection"].replace("0.0.0.0", "127.0.0.1")
     data["timeouts"]["connect_s"] = 30.0 + n
     path = workdir / f"fleet-{n}.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -98,9 +110,10 @@ def _one(n: int, periods: int, scale: float, workdir: Path, ui: bool = False) ->
                 browsers = hub.subscribers
             return summary
 
-        t0 = time.monotonic()
+        t0, cpu0, channel0 = time.monotonic(), time.process_time(), MAVSDK_EVENTS["channel"]
         s = asyncio.run(go())
-        wall = time.monotonic() - t0
+        wall, cpu = time.monotonic() - t0, time.process_time() - cpu0
+        channel_errors = MAVSDK_EVENTS["channel"] - channel0
     finally:
         sim.terminate()
         try:
@@ -127,6 +140,10 @@ def _one(n: int, periods: int, scale: float, workdir: Path, ui: bool = False) ->
         "ack_ms_median": statistics.median(ack) if ack else None,
         "ack_ms_max": max(ack) if ack else None,
         "wall_s": wall,
+        "links": links,
+        "service_cpu_pct": 100.0 * cpu / wall if wall > 0 else None,
+        "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "channel_errors": channel_errors,
     }
 
 
@@ -138,32 +155,35 @@ def main(args: argparse.Namespace) -> int:
         sizes = [int(x) for x in args.sizes.split(",") if x.strip()]
     except ValueError:
         raise InputError(f"--sizes: expected comma-separated integers, got {args.sizes!r}") from None
-    if not sizes or any(not 1 <= n <= 200 for n in sizes):
-        raise InputError("--sizes: each size must be 1..200")
+    if not sizes or any(not 1 <= n <= 250 for n in sizes):
+        raise InputError("--sizes: each size must be 1..250 (MAVLink system ids 1..254)")
     quiet_mavsdk()
     rows = []
     with tempfile.TemporaryDirectory(prefix="gcs-bench-fly-") as tmp:
         for n in sizes:
             print(f"bench fly: {n} vehicles ...", file=sys.stderr, flush=True)
-            rows.append(_one(n, args.periods, args.time_scale, Path(tmp)))
-            if args.ui:
-                rows.append(_one(n, args.periods, args.time_scale, Path(tmp), ui=True))
+            rows.append(_one(n, args.periods, args.time_scale, Path(tmp), args.links))
     if args.json:
         print(json.dumps({"results": rows}, separators=(",", ":")))
         return 0
 
-    def f(x):
+    def f(x: float | None) -> str:
         return "-" if x is None else f"{x:.1f}"
 
     print(
-        f"{'vehicles':>8} {'operator view':>17} {'ready':>5} {'periods':>7} {'tick ms (med/max)':>18} {'plan alone ms':>14} {'ACK ms (med/max)':>17} {'accepted':>9}"
+        f"{'vehicles':>8} {'links':>6} {'ready':>5} {'periods':>7} {'tick ms (med/max)':>18} {'plan alone ms':>14} "
+        f"{'ACK ms (med/max)':>17} {'accepted':>9} {'CPU %':>6} {'RSS MB':>7} {'no channel':>10}"
     )
     for r in rows:
         print(
-            f"{r['vehicles']:>8} {r['ui']:>17} {r['ready']:>5} {r['periods']:>7} {f(r['tick_latency_ms_median']) + '/' + f(r['tick_latency_ms_max']):>18} "
-            f"{f(r['plan_ms_median']):>14} {f(r['ack_ms_median']) + '/' + f(r['ack_ms_max']):>17} {str(r['accepted']) + '/' + str(r['commands']):>9}"
+            f"{r['vehicles']:>8} {r['links']:>6} {r['ready']:>5} {r['periods']:>7} "
+            f"{f(r['tick_latency_ms_median']) + '/' + f(r['tick_latency_ms_max']):>18} {f(r['plan_ms_median']):>14} "
+            f"{f(r['ack_ms_median']) + '/' + f(r['ack_ms_max']):>17} {str(r['accepted']) + '/' + str(r['commands']):>9} "
+            f"{f(r['service_cpu_pct']):>6} {f(r['rss_mb']):>7} {r['channel_errors']:>10}"
         )
     print(
-        "tick = the fix that closes a period arrives -> last COMMAND_ACK of the period in (prediction, planning, gates, all vehicles' round trips)"
+        "tick = the fix that closes a period arrives -> last COMMAND_ACK of the period in (prediction, planning, gates, "
+        "all vehicles' round trips); CPU % = service process CPU time / wall (100 = one core; the simulator runs in "
+        "its own process); RSS = peak so far; no channel = MAVSDK 'Could not get a MAVLink channel' messages"
     )
     return 0

@@ -29,6 +29,7 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import re
 import time
 from collections import deque
 from collections.abc import Callable, Iterable
@@ -164,6 +165,7 @@ class UavLink:
         self._system: Any = None
         self._plugins: dict[str, Any] = {}
         self._takeoff_rel_m = fleet.altitude_m
+        self._sources_reported = 0
         self.autopilot: str = "unknown"
 
     # ------------------------------------------------------------------ plumbing
@@ -205,6 +207,7 @@ class UavLink:
                 f"{self.id}: heartbeat says autopilot {self.autopilot}, fleet file says {self.cfg.autopilot}"
             )
         self._system = system
+        self._sources_reported = max(1, len(SOURCES.get(self.system_id, [])))  # where it was heard so far is known
         self._subscribe(system)
 
     def _subscribe(self, system: Any) -> None:
@@ -296,6 +299,23 @@ class UavLink:
             if time.monotonic() >= deadline:
                 return False
             await asyncio.sleep(poll_s)
+
+    def source_warning(self) -> str | None:
+        """Once per new address: this system id's messages now also arrive from a second source.
+
+        On a UDP link that is either the autopilot restarting on a new port or someone else
+        sending as this vehicle (MAVLink spoofing): MAVSDK follows the newest address for its
+        replies and takes the other one's telemetry as this vehicle's. Only MAVLink 2 signing
+        tells them apart (docs/ops.md); here it is at least reported.
+        """
+        seen = SOURCES.get(self.system_id, [])
+        if not self.connected or len(seen) <= self._sources_reported:
+            return None
+        self._sources_reported = len(seen)
+        return (
+            f"system id {self.system_id} heard from a new source {seen[-1]} (before: {', '.join(seen[:-1])}): "
+            "autopilot restarted, or MAVLink spoofing; replies now go to the new source"
+        )
 
     # ------------------------------------------------------------------ the command path
     def _nc(self, name: str) -> CommandResult:
@@ -490,14 +510,31 @@ def fence_mismatch(want: list[Any], got: list[Any], tol_deg: float = 2e-7) -> st
     return None
 
 
-_MAVSDK_LOG: deque = deque(maxlen=200)
+_MAVSDK_LOG: deque[tuple[str, str]] = deque(maxlen=200)
+#: Counts of MAVSDK log messages that matter at scale ("Could not get a MAVLink channel": the channel table is full).
+MAVSDK_EVENTS: dict[str, int] = {"channel": 0}
+#: Source addresses each system id has been heard from, in order (MAVSDK's UDP connection logs
+#: "New system on: HOST:PORT (system ID: N)" whenever a system id arrives from an address it has not seen).
+SOURCES: dict[int, list[str]] = {}
+_NEW_SYSTEM = re.compile(r"New system on: (\S+) \(system ID: (\d+)\)")
+
+
+def note_mavsdk_message(message: str) -> None:
+    """Book-keeping on one libmavsdk log line: channel-table exhaustion and where each system id is heard from."""
+    if "Could not get a MAVLink channel" in message:
+        MAVSDK_EVENTS["channel"] += 1
+    m = _NEW_SYSTEM.search(message)
+    if m:
+        seen = SOURCES.setdefault(int(m.group(2)), [])
+        if m.group(1) not in seen:
+            seen.append(m.group(1))
 
 
 def quiet_mavsdk(echo_level: str = "ERROR") -> None:
     """Keep libmavsdk's chatter off stdout (the tables and JSON lines live there).
 
     Messages at ``echo_level`` or above go to stderr; all are kept in a small
-    ring buffer (``_MAVSDK_LOG``) for debugging.
+    ring buffer (``_MAVSDK_LOG``) for debugging, and read by :func:`note_mavsdk_message`.
     """
     import sys
 
@@ -508,6 +545,7 @@ def quiet_mavsdk(echo_level: str = "ERROR") -> None:
 
     def handler(level: Any, message: str, file: Any, line: int) -> bool:
         _MAVSDK_LOG.append((level.name, message))
+        note_mavsdk_message(message)
         if level >= threshold:
             print(f"mavsdk {level.name.lower()}: {message}", file=sys.stderr, flush=True)
         return True
