@@ -179,12 +179,40 @@ class LiveFleet:
             return {"uav": vid, "kind": "low_battery", "detail": detail, "rtl": True}
         return None
 
+    def _back_on_the_ground(self, vid: str, link: UavLink, tel: Telemetry) -> list[dict[str, Any]]:
+        """A lost vehicle heard again but landed and disarmed (its autopilot restarted): report it, grounded.
+
+        It is never relaunched automatically: the operator decides (the detail says how).
+        """
+        if not (link.link_ok() and not tel.armed):  # disarmed: on the ground (the heartbeat says so at once)
+            return []
+        self.role[vid] = Role.GROUNDED
+        how = (
+            f"out of the plan until relaunched: `gcs ops preflight --fleet F --only {vid}`, then "
+            f"`gcs ops fence --fleet F --only {vid} --yes` and `gcs ops takeoff --fleet F --only {vid} --yes` "
+            "(from a ground station that can reach the link: this service holds its port)"
+        )
+        return [
+            {
+                "uav": vid,
+                "kind": "link_back",
+                "detail": "heard again, on the ground and disarmed (autopilot restarted?)",
+            },
+            {"uav": vid, "kind": "grounded", "detail": how},
+        ]
+
     def tick(self, period: int, feed_t: float) -> list[dict[str, Any]]:
         """Safety watch, run often: link loss/return, low battery, wedged vehicles. Returns events to log."""
         events = []
         for vid, link in self.links.items():
             role = self.role[vid]
+            warning = link.source_warning()  # MAVLink from a second address: restart or spoofing
+            if warning:
+                events.append({"uav": vid, "kind": "second_source", "detail": warning})
             if role in _SETTLED:
+                continue
+            if role is Role.LOST and (grounded := self._back_on_the_ground(vid, link, link.tel)):
+                events += grounded
                 continue
             ev = self._event(vid, link, role, link.tel)
             if ev is not None:
