@@ -80,13 +80,12 @@ class VehicleFence:
             it = items[i]
             if it.command in (POLY_IN, POLY_OUT):
                 n = int(it.param1)
-                ring = [(r.lat_deg, r.lon_deg) for r in items[i : i + n]]
-                ring = tuple(ring + [ring[0]])
-                (inclusions if it.command == POLY_IN else exclusions).append(ring)
+                vertices = [(r.lat_deg, r.lon_deg) for r in items[i : i + n]]
+                (inclusions if it.command == POLY_IN else exclusions).append(tuple(vertices + [vertices[0]]))
                 i += n
             else:
-                ring = _circle_ring(it.lat_deg, it.lon_deg, it.param1)
-                (inclusions if it.command == CIRCLE_IN else exclusions).append(ring)
+                circle = _circle_ring(it.lat_deg, it.lon_deg, it.param1)
+                (inclusions if it.command == CIRCLE_IN else exclusions).append(circle)
                 i += 1
         self.items = list(items)
         if not items:

@@ -23,6 +23,8 @@ import time
 from collections.abc import AsyncIterator, Iterable, Sequence
 from dataclasses import dataclass, field
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from gcs.config import Airframe, Fleet
 from gcs.geo import destination
 
@@ -100,8 +102,8 @@ def specs_from_homes(
     n = len(homes)
     out = []
     for i, (lat, lon, alt) in enumerate(homes):
-        f = faults[i] if isinstance(faults, (list, tuple)) else faults
-        pr = params[i] if isinstance(params, (list, tuple)) else params
+        f = faults if faults is None or isinstance(faults, Faults) else faults[i]
+        pr = params if params is None or isinstance(params, dict) else params[i]
         overrides = {**(f.to_params() if f else {}), **(pr or {})}
         out.append(
             VehicleConfig(
@@ -140,12 +142,12 @@ class SimFleet:
     async def open(self) -> None:
         for cfg in self.spec.vehicles:
             holder: list[SimVehicle] = []
+
+            def deliver(m: mavlink.MAVLink_message, h: list[SimVehicle] = holder) -> None:
+                h[0].handle(m)
+
             ep = await MavEndpoint.open(
-                cfg.system_id,
-                cfg.component_id,
-                (self.spec.host, cfg.port),
-                lambda m, h=holder: h[0].handle(m),
-                bind_host=self.spec.host,
+                cfg.system_id, cfg.component_id, (self.spec.host, cfg.port), deliver, bind_host=self.spec.host
             )
             v = SimVehicle(cfg, send=ep.send, mav=ep.mav)
             holder.append(v)

@@ -50,6 +50,13 @@ FORCE_MAGIC = 21196
 BROADCAST_COMMANDS = (mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION)
 FENCE_CHECK_S = 0.2  # breach check period, simulated seconds
 
+#: MAV_RESULT shorthands of the command handlers
+A, D, T = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+#: a command's seven parameters (COMMAND_INT: x, y as the int32 1e7 degrees)
+Params = tuple[float, float, float, float, float, float, float]
+#: what a command handler returns: the MAV_RESULT and what to do after the ACK went out
+Outcome = tuple[int, "Callable[[], None] | None"]
+
 SENSORS = (
     mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
     | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -201,6 +208,10 @@ class SimVehicle:
         self.ignored_commands: Counter[int] = Counter()
         self.param_reads: deque[str] = deque(maxlen=500)  # names asked with PARAM_REQUEST_READ
         self.link_lost_hook: Callable[[bool], None] | None = None
+        self._pending_after_param: list[Callable[[], None]] | None = None  # effects to run after a PARAM_VALUE echo
+        self.rtl_alt_m = 0.0  # RTL climb-to height, set when RTL starts
+        self._builders = self._message_builders()
+        self._handlers = self._command_handlers()
         self._latlon_cache: tuple[float, float, float, float] | None = None  # (t, lat, lon)
         lls = float(self.params["SIM_LINK_LOSS_S"])
         if lls > 0:
@@ -208,6 +219,43 @@ class SimVehicle:
         if float(self.params["SIM_BAT_STEP"]) > 0:
             self.battery.step_pct(float(self.params["SIM_BAT_STEP"]))
             self.params.set("SIM_BAT_STEP", 0.0, notify=False)
+
+    def _message_builders(self) -> dict[int, Callable[[], mavlink.MAVLink_message | None]]:
+        """Message id -> the method that encodes its current value (the dispatch table of :meth:`build`)."""
+        return {
+            mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._msg_heartbeat,
+            mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._msg_sys_status,
+            mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._msg_global_position,
+            mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: self._msg_gps_raw,
+            mavlink.MAVLINK_MSG_ID_ATTITUDE: self._msg_attitude,
+            mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._msg_extended_sys_state,
+            mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: self._msg_battery,
+            mavlink.MAVLINK_MSG_ID_HOME_POSITION: self._msg_home,
+            mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._msg_local_position,
+            mavlink.MAVLINK_MSG_ID_VFR_HUD: self._msg_vfr_hud,
+            mavlink.MAVLINK_MSG_ID_ALTITUDE: self._msg_altitude,
+            mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._msg_autopilot_version,
+        }
+
+    def _command_handlers(self) -> dict[int, Callable[[int | None, Params], Outcome]]:
+        """MAV_CMD -> handler (the dispatch table of :meth:`_execute`); a command not here is UNSUPPORTED."""
+        return {
+            mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm_disarm,
+            mavlink.MAV_CMD_NAV_TAKEOFF: self._cmd_takeoff,
+            mavlink.MAV_CMD_NAV_LAND: self._cmd_land,
+            mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: self._cmd_rtl,
+            mavlink.MAV_CMD_DO_SET_MODE: self._cmd_set_mode,
+            mavlink.MAV_CMD_DO_CHANGE_SPEED: self._cmd_change_speed,
+            mavlink.MAV_CMD_DO_REPOSITION: self._reposition,
+            mavlink.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
+            mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_send_after(
+                mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+            ),
+            mavlink.MAV_CMD_GET_HOME_POSITION: self._cmd_send_after(mavlink.MAVLINK_MSG_ID_HOME_POSITION),
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_set_interval,
+            mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: self._cmd_get_interval,
+            mavlink.MAV_CMD_DO_SET_HOME: self._cmd_set_home,
+        }
 
     # ------------------------------------------------------------------ state, for tests and the runner
     @property
@@ -275,146 +323,145 @@ class SimVehicle:
         return int((time.monotonic() - self.boot_wall_s) * 1000) & 0xFFFFFFFF
 
     def build(self, msg_id: int) -> mavlink.MAVLink_message | None:
-        """The current value of one telemetry message."""
-        mav, k = self.mav, self.kin
-        if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-            base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-            if self.armed:
-                base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-            if MODE_OF_NAV[self.nav][0] == MAIN_AUTO:
-                base |= (
-                    mavlink.MAV_MODE_FLAG_AUTO_ENABLED
-                    | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-                    | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
-                )
-            else:
-                base |= mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-            state = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
-            if self.failsafe:
-                state = mavlink.MAV_STATE_CRITICAL
-            return mav.heartbeat_encode(
-                mavlink.MAV_TYPE_QUADROTOR, self.cfg.autopilot, base, self.custom_mode, state, 3
+        """The current value of one telemetry message (None: not available now, or not simulated)."""
+        builder = self._builders.get(msg_id)
+        return builder() if builder is not None else None
+
+    def _msg_heartbeat(self) -> mavlink.MAVLink_message:
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if MODE_OF_NAV[self.nav][0] == MAIN_AUTO:
+            base |= (
+                mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+                | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+                | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
             )
-        if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
-            health = SENSORS
-            if not self.gps_ok:
-                health &= ~mavlink.MAV_SYS_STATUS_SENSOR_GPS
-            if not self.armable()[0]:
-                health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
-            b = self.battery
-            return mav.sys_status_encode(
-                SENSORS,
-                SENSORS,
-                health,
-                100,
-                int(b.voltage_v * 1000),
-                int(b.current_a * 100),
-                int(round(b.remaining_pct)),
-                0,
-                0,
-                0,
-                0,
-                0,
-                0,
-            )
-        if msg_id == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            if not self.gps_ok:
-                return None  # PX4 stops publishing an invalid global position
-            lat, lon = self.lat_lon
-            hdg = int(math.degrees(k.yaw_rad) % 360 * 100)
-            return mav.global_position_int_encode(
-                self._boot_ms(),
-                int(round(lat * 1e7)),
-                int(round(lon * 1e7)),
-                int(self.alt_amsl_m * 1000),
-                int(k.z_m * 1000),
-                int(k.vy_m_s * 100),
-                int(k.vx_m_s * 100),
-                int(-k.vz_m_s * 100),
-                hdg,
-            )
-        if msg_id == mavlink.MAVLINK_MSG_ID_GPS_RAW_INT:
-            lat, lon = self.lat_lon
-            if self.gps_ok:
-                return mav.gps_raw_int_encode(
-                    int(time.time() * 1e6),
-                    mavlink.GPS_FIX_TYPE_3D_FIX,
-                    int(round(lat * 1e7)),
-                    int(round(lon * 1e7)),
-                    int(self.alt_amsl_m * 1000),
-                    80,
-                    120,
-                    int(k.ground_speed_m_s * 100),
-                    int(math.degrees(k.yaw_rad) % 360 * 100),
-                    12,
-                )
-            return mav.gps_raw_int_encode(
-                int(time.time() * 1e6), mavlink.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 9999, 9999, 0, 0, 0
-            )
-        if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
-            # Tilt into the direction of travel, a few degrees per m/s (cosmetic).
-            pitch = -math.radians(min(25.0, 2.0 * k.ground_speed_m_s))
-            return mav.attitude_encode(
-                self._boot_ms(), 0.0, pitch, (k.yaw_rad + math.pi) % (2 * math.pi) - math.pi, 0.0, 0.0, 0.0
-            )
-        if msg_id == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
-            return mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, self.landed_state)
-        if msg_id == mavlink.MAVLINK_MSG_ID_BATTERY_STATUS:
-            b = self.battery
-            cells = [min(65534, int(b.voltage_v * 1000))] + [65535] * 9
-            return mav.battery_status_encode(
-                0,
-                mavlink.MAV_BATTERY_FUNCTION_ALL,
-                mavlink.MAV_BATTERY_TYPE_LIPO,
-                2500,
-                cells,
-                int(b.current_a * 100),
-                int(b.consumed_mah),
-                int(b.used_j / 100),
-                int(round(b.remaining_pct)),
-            )
-        if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
-            lat, lon, alt = self.home
-            return mav.home_position_encode(
-                int(round(lat * 1e7)),
-                int(round(lon * 1e7)),
-                int(alt * 1000),
-                0.0,
-                0.0,
-                0.0,
-                [1.0, 0.0, 0.0, 0.0],
-                0.0,
-                0.0,
-                0.0,
-                int(time.time() * 1e6),
-            )
-        if msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            return mav.local_position_ned_encode(self._boot_ms(), k.y_m, k.x_m, -k.z_m, k.vy_m_s, k.vx_m_s, -k.vz_m_s)
-        if msg_id == mavlink.MAVLINK_MSG_ID_VFR_HUD:
-            hdg = int(math.degrees(k.yaw_rad) % 360)
-            return mav.vfr_hud_encode(
-                k.ground_speed_m_s, k.ground_speed_m_s, hdg, 50 if self.armed else 0, self.alt_amsl_m, k.vz_m_s
-            )
-        if msg_id == mavlink.MAVLINK_MSG_ID_ALTITUDE:
-            a = self.alt_amsl_m
-            return mav.altitude_encode(int(time.time() * 1e6), a, a, k.z_m, k.z_m, k.z_m, float("nan"))
-        if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            caps = (
-                mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-                | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-            )
-            # flight_sw_version 1.16.0 release (major<<24 | minor<<16 | patch<<8 | type 255)
-            uid = 0x5349_544C_0000_0000 | self.system_id
-            return mav.autopilot_version_encode(
-                caps, (1 << 24) | (16 << 16) | (0 << 8) | 255, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid
-            )
-        return None
+        else:
+            base |= mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        state = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+        if self.failsafe:
+            state = mavlink.MAV_STATE_CRITICAL
+        return self.mav.heartbeat_encode(
+            mavlink.MAV_TYPE_QUADROTOR, self.cfg.autopilot, base, self.custom_mode, state, 3
+        )
+
+    def _msg_sys_status(self) -> mavlink.MAVLink_message:
+        health = SENSORS
+        if not self.gps_ok:
+            health &= ~mavlink.MAV_SYS_STATUS_SENSOR_GPS
+        if not self.armable()[0]:
+            health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        b = self.battery
+        v_mv, i_ca, pct = int(b.voltage_v * 1000), int(b.current_a * 100), int(round(b.remaining_pct))
+        return self.mav.sys_status_encode(SENSORS, SENSORS, health, 100, v_mv, i_ca, pct, 0, 0, 0, 0, 0, 0)
+
+    def _msg_global_position(self) -> mavlink.MAVLink_message | None:
+        if not self.gps_ok:
+            return None  # PX4 stops publishing an invalid global position
+        k = self.kin
+        lat, lon = self.lat_lon
+        hdg = int(math.degrees(k.yaw_rad) % 360 * 100)
+        return self.mav.global_position_int_encode(
+            self._boot_ms(),
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            int(self.alt_amsl_m * 1000),
+            int(k.z_m * 1000),
+            int(k.vy_m_s * 100),
+            int(k.vx_m_s * 100),
+            int(-k.vz_m_s * 100),
+            hdg,
+        )
+
+    def _msg_gps_raw(self) -> mavlink.MAVLink_message:
+        k, now_us = self.kin, int(time.time() * 1e6)
+        if not self.gps_ok:
+            return self.mav.gps_raw_int_encode(now_us, mavlink.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 9999, 9999, 0, 0, 0)
+        lat, lon = self.lat_lon
+        return self.mav.gps_raw_int_encode(
+            now_us,
+            mavlink.GPS_FIX_TYPE_3D_FIX,
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            int(self.alt_amsl_m * 1000),
+            80,
+            120,
+            int(k.ground_speed_m_s * 100),
+            int(math.degrees(k.yaw_rad) % 360 * 100),
+            12,
+        )
+
+    def _msg_attitude(self) -> mavlink.MAVLink_message:
+        k = self.kin
+        pitch = -math.radians(min(25.0, 2.0 * k.ground_speed_m_s))  # tilt into the travel, cosmetic
+        yaw = (k.yaw_rad + math.pi) % (2 * math.pi) - math.pi
+        return self.mav.attitude_encode(self._boot_ms(), 0.0, pitch, yaw, 0.0, 0.0, 0.0)
+
+    def _msg_extended_sys_state(self) -> mavlink.MAVLink_message:
+        return self.mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, self.landed_state)
+
+    def _msg_battery(self) -> mavlink.MAVLink_message:
+        b = self.battery
+        cells = [min(65534, int(b.voltage_v * 1000))] + [65535] * 9
+        return self.mav.battery_status_encode(
+            0,
+            mavlink.MAV_BATTERY_FUNCTION_ALL,
+            mavlink.MAV_BATTERY_TYPE_LIPO,
+            2500,
+            cells,
+            int(b.current_a * 100),
+            int(b.consumed_mah),
+            int(b.used_j / 100),
+            int(round(b.remaining_pct)),
+        )
+
+    def _msg_home(self) -> mavlink.MAVLink_message:
+        lat, lon, alt = self.home
+        q = [1.0, 0.0, 0.0, 0.0]
+        return self.mav.home_position_encode(
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            int(alt * 1000),
+            0.0,
+            0.0,
+            0.0,
+            q,
+            0.0,
+            0.0,
+            0.0,
+            int(time.time() * 1e6),
+        )
+
+    def _msg_local_position(self) -> mavlink.MAVLink_message:
+        k = self.kin
+        return self.mav.local_position_ned_encode(self._boot_ms(), k.y_m, k.x_m, -k.z_m, k.vy_m_s, k.vx_m_s, -k.vz_m_s)
+
+    def _msg_vfr_hud(self) -> mavlink.MAVLink_message:
+        k = self.kin
+        hdg = int(math.degrees(k.yaw_rad) % 360)
+        throttle = 50 if self.armed else 0
+        return self.mav.vfr_hud_encode(k.ground_speed_m_s, k.ground_speed_m_s, hdg, throttle, self.alt_amsl_m, k.vz_m_s)
+
+    def _msg_altitude(self) -> mavlink.MAVLink_message:
+        a, z = self.alt_amsl_m, self.kin.z_m
+        return self.mav.altitude_encode(int(time.time() * 1e6), a, a, z, z, z, float("nan"))
+
+    def _msg_autopilot_version(self) -> mavlink.MAVLink_message:
+        caps = (
+            mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+            | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+        )
+        # flight_sw_version 1.16.0 release (major<<24 | minor<<16 | patch<<8 | type 255)
+        uid = 0x5349_544C_0000_0000 | self.system_id
+        sw = (1 << 24) | (16 << 16) | (0 << 8) | 255
+        return self.mav.autopilot_version_encode(caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid)
 
     def emit_due(self, now_wall_s: float) -> None:
         """Send every stream whose interval has elapsed."""
@@ -496,91 +543,90 @@ class SimVehicle:
         if result == mavlink.MAV_RESULT_ACCEPTED and after is not None:
             after()
 
-    def _execute(self, cmd: int, frame: int | None, p: tuple) -> tuple[int, Callable[[], None] | None]:
+    def _execute(self, cmd: int, frame: int | None, p: Params) -> Outcome:
         """Carry out a command; returns the MAV_RESULT and an optional action to run after the ACK."""
-        A, D, T, U = (
-            mavlink.MAV_RESULT_ACCEPTED,
-            mavlink.MAV_RESULT_DENIED,
-            mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
-            mavlink.MAV_RESULT_UNSUPPORTED,
-        )
-        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = _int(p[1]) == FORCE_MAGIC
-            if p[0] >= 0.5:
-                if self.armed:
-                    return A, None
-                ok, why = self.armable()
-                if not ok and not force:
-                    self.statustext(mavlink.MAV_SEVERITY_CRITICAL, why)
-                    return T, None
-                self.armed, self.armed_at_s = True, self.t_sim_s
-                if self.nav == Nav.TAKEOFF and self.landed:
-                    self.landed = False  # armed in Takeoff mode: PX4 climbs right away
-                else:
-                    self.target = (self.kin.x_m, self.kin.y_m, self.kin.z_m)
-                return A, None
-            if not self.armed:
-                return A, None
-            if not self.landed and not force:
-                self.statustext(mavlink.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
-                return T, None
-            self._disarm()
-            return A, None
-        if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
-            # PX4 commander only switches to AUTO_TAKEOFF (accepted even disarmed: the climb starts
-            # when the vehicle is armed in that mode); it needs a valid global position.
-            if not self.gps_ok:
-                return T, None
-            alt_rel = float(self.params["MIS_TAKEOFF_ALT"]) if not math.isfinite(p[6]) else p[6] - self.home[2]
-            alt_rel = max(alt_rel, 1.0)
-            self.target = (self.kin.x_m, self.kin.y_m, alt_rel)
-            self.nav = Nav.TAKEOFF
+        handler = self._handlers.get(cmd)
+        return handler(frame, p) if handler is not None else (mavlink.MAV_RESULT_UNSUPPORTED, None)
+
+    def _cmd_arm_disarm(self, _frame: int | None, p: Params) -> Outcome:
+        force = _int(p[1]) == FORCE_MAGIC
+        if p[0] >= 0.5:
             if self.armed:
-                self.landed = False
-            return A, None
-        if cmd == mavlink.MAV_CMD_NAV_LAND:
-            self.nav = Nav.LAND
-            return A, None
-        if cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            return self._set_nav(Nav.RTL), None
-        if cmd == mavlink.MAV_CMD_DO_SET_MODE:
-            return self._set_mode(_int(p[0]), _int(p[1]), _int(p[2])), None
-        if cmd == mavlink.MAV_CMD_DO_CHANGE_SPEED:
-            if p[1] > 0:
-                self.speed_override_m_s = min(float(p[1]), float(self.params["MPC_XY_VEL_MAX"]))
-            elif p[1] == -2 or p[1] == 0:
-                self.speed_override_m_s = None
-            return A, None
-        if cmd == mavlink.MAV_CMD_DO_REPOSITION:
-            return self._reposition(frame, p)
-        if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            mid = _int(p[0])
-            if mid in self.intervals_s or mid in ON_REQUEST:
-                return A, (lambda: self._send_now(mid))
-            return D, None
-        if cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            return A, (lambda: self._send_now(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION))
-        if cmd == mavlink.MAV_CMD_GET_HOME_POSITION:
-            return A, (lambda: self._send_now(mavlink.MAVLINK_MSG_ID_HOME_POSITION))
-        if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_interval(_int(p[0]), float(p[1]) if math.isfinite(p[1]) else 0.0), None
-        if cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
-            mid = _int(p[0])
-            if mid not in self.intervals_s:
-                return D, None
-            iv = self.intervals_s[mid]
-            return A, (
-                lambda: self.send(self.mav.message_interval_encode(mid, -1 if math.isinf(iv) else int(iv * 1e6)))
-            )
-        if cmd == mavlink.MAV_CMD_DO_SET_HOME:
-            if p[0] >= 0.5:
-                lat, lon = self.lat_lon
-                self._move_home(lat, lon, self.alt_amsl_m)
+                return A, None
+            ok, why = self.armable()
+            if not ok and not force:
+                self.statustext(mavlink.MAV_SEVERITY_CRITICAL, why)
+                return T, None
+            self.armed, self.armed_at_s = True, self.t_sim_s
+            if self.nav == Nav.TAKEOFF and self.landed:
+                self.landed = False  # armed in Takeoff mode: PX4 climbs right away
             else:
-                lat, lon = (p[4] * 1e-7, p[5] * 1e-7) if frame is not None else (p[4], p[5])
-                self._move_home(float(lat), float(lon), float(p[6]))
+                self.target = (self.kin.x_m, self.kin.y_m, self.kin.z_m)
             return A, None
-        return U, None
+        if not self.armed:
+            return A, None
+        if not self.landed and not force:
+            self.statustext(mavlink.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
+            return T, None
+        self._disarm()
+        return A, None
+
+    def _cmd_takeoff(self, _frame: int | None, p: Params) -> Outcome:
+        # PX4 commander only switches to AUTO_TAKEOFF (accepted even disarmed: the climb starts
+        # when the vehicle is armed in that mode); it needs a valid global position.
+        if not self.gps_ok:
+            return T, None
+        alt_rel = float(self.params["MIS_TAKEOFF_ALT"]) if not math.isfinite(p[6]) else p[6] - self.home[2]
+        self.target = (self.kin.x_m, self.kin.y_m, max(alt_rel, 1.0))
+        self.nav = Nav.TAKEOFF
+        if self.armed:
+            self.landed = False
+        return A, None
+
+    def _cmd_land(self, _frame: int | None, _p: Params) -> Outcome:
+        self.nav = Nav.LAND
+        return A, None
+
+    def _cmd_rtl(self, _frame: int | None, _p: Params) -> Outcome:
+        return self._set_nav(Nav.RTL), None
+
+    def _cmd_set_mode(self, _frame: int | None, p: Params) -> Outcome:
+        return self._set_mode(_int(p[0]), _int(p[1]), _int(p[2])), None
+
+    def _cmd_change_speed(self, _frame: int | None, p: Params) -> Outcome:
+        if p[1] > 0:
+            self.speed_override_m_s = min(float(p[1]), float(self.params["MPC_XY_VEL_MAX"]))
+        elif p[1] == -2 or p[1] == 0:
+            self.speed_override_m_s = None
+        return A, None
+
+    def _cmd_request_message(self, _frame: int | None, p: Params) -> Outcome:
+        mid = _int(p[0])
+        if mid in self.intervals_s or mid in ON_REQUEST:
+            return A, (lambda: self._send_now(mid))
+        return D, None
+
+    def _cmd_send_after(self, mid: int) -> Callable[[int | None, Params], Outcome]:
+        return lambda _frame, _p: (A, lambda: self._send_now(mid))
+
+    def _cmd_set_interval(self, _frame: int | None, p: Params) -> Outcome:
+        return self._set_interval(_int(p[0]), float(p[1]) if math.isfinite(p[1]) else 0.0), None
+
+    def _cmd_get_interval(self, _frame: int | None, p: Params) -> Outcome:
+        mid = _int(p[0])
+        if mid not in self.intervals_s:
+            return D, None
+        iv = self.intervals_s[mid]
+        return A, (lambda: self.send(self.mav.message_interval_encode(mid, -1 if math.isinf(iv) else int(iv * 1e6))))
+
+    def _cmd_set_home(self, frame: int | None, p: Params) -> Outcome:
+        if p[0] >= 0.5:
+            lat, lon = self.lat_lon
+            self._move_home(lat, lon, self.alt_amsl_m)
+        else:
+            lat, lon = (p[4] * 1e-7, p[5] * 1e-7) if frame is not None else (p[4], p[5])
+            self._move_home(float(lat), float(lon), float(p[6]))
+        return A, None
 
     def _send_now(self, mid: int) -> None:
         msg = self.build(mid)
@@ -631,7 +677,7 @@ class SimVehicle:
         self.nav = nav
         return mavlink.MAV_RESULT_ACCEPTED
 
-    def _reposition(self, frame: int | None, p: tuple) -> tuple[int, Callable[[], None] | None]:
+    def _reposition(self, frame: int | None, p: Params) -> Outcome:
         if frame is not None:
             if int(p[4]) == INT32_MAX or int(p[5]) == INT32_MAX:
                 return mavlink.MAV_RESULT_DENIED, None
@@ -689,59 +735,61 @@ class SimVehicle:
         if t == "PARAM_REQUEST_LIST":
             for p in self.params.items():
                 self.send(self.mav.param_value_encode(*self.params.value_fields(p)))
-            return
-        if t == "PARAM_REQUEST_READ":
-            if m.param_index >= 0:
-                p = self.params.by_index(m.param_index)
-            else:
-                p = self.params.param(_param_name(m.param_id))
-            self.param_reads.append(_param_name(m.param_id) if m.param_index < 0 else f"#{m.param_index}")
-            if p is not None:
-                self.send(self.mav.param_value_encode(*self.params.value_fields(p)))
-            return
-        if t == "PARAM_SET":
-            p = self.params.param(_param_name(m.param_id))
-            if p is None:
+        elif t == "PARAM_REQUEST_READ":
+            name = _param_name(m.param_id)
+            asked = self.params.by_index(m.param_index) if m.param_index >= 0 else self.params.param(name)
+            self.param_reads.append(name if m.param_index < 0 else f"#{m.param_index}")
+            if asked is not None:
+                self.send(self.mav.param_value_encode(*self.params.value_fields(asked)))
+        elif t == "PARAM_SET":
+            target = self.params.param(_param_name(m.param_id))
+            if target is None:
                 return  # PX4 ignores unknown names; the ground times out
-            value = decode_value(m.param_value, m.param_type, p.is_int)
-            self._pending_after_param: list[Callable[[], None]] = []
+            value = decode_value(m.param_value, m.param_type, target.is_int)
+            echo = self.mav.param_value_encode
             if isinstance(value, float) and not math.isfinite(value):
                 # refused: echo the unchanged value so the ground sees the set did not take
-                self.send(self.mav.param_value_encode(*self.params.value_fields(p)))
+                self.send(echo(*self.params.value_fields(target)))
                 return
-            self.params.set(p.name, value)
-            self.send(self.mav.param_value_encode(*self.params.value_fields(p)))
-            for f in self._pending_after_param:
-                f()
-            self._pending_after_param = []
+            self._set_then(target.name, value, lambda: self.send(echo(*self.params.value_fields(target))))
 
     def set_param(self, name: str, value: float | int) -> None:
         """In-process parameter write (tests, demo): same effects as a PARAM_SET."""
+        self._set_then(name, value, lambda: None)
+
+    def _set_then(self, name: str, value: float | int, echo: Callable[[], None]) -> None:
+        """Set a parameter, send the echo, then run the effects its change hooks deferred (a link loss
+        must start after the PARAM_VALUE that acknowledges it went out)."""
         self._pending_after_param = []
-        self.params.set(name, value)
-        for f in self._pending_after_param:
+        try:
+            self.params.set(name, value)
+            echo()
+            pending = self._pending_after_param
+        finally:
+            self._pending_after_param = None
+        for f in pending:
             f()
-        self._pending_after_param = []
 
     def _after_param(self, f: Callable[[], None]) -> None:
-        pend = getattr(self, "_pending_after_param", None)
-        if pend is None:
+        if self._pending_after_param is None:
             f()
         else:
-            pend.append(f)
+            self._pending_after_param.append(f)
 
     def _param_changed(self, name: str, value: float | int) -> None:
         if name == "SIM_LINK_LOSS_S" and float(value) > 0:
             # The PARAM_VALUE echo goes out first, then the link goes quiet.
             self._after_param(lambda: self._start_link_loss(float(value)))
         elif name == "SIM_BAT_STEP" and float(value) > 0:
-            self._after_param(
-                lambda: (self.battery.step_pct(float(value)), self.params.set("SIM_BAT_STEP", 0.0, notify=False))
-            )
+            self._after_param(lambda: self._battery_step(float(value)))
         elif name.startswith("BAT1_") or name == "SIM_BAT_MIN_PCT":
             self._sync_battery_params()
         elif name == "SIM_GPS_LOSS" and int(value) and not self.landed:
             self._after_param(lambda: self._failsafe("GPS lost: landing", Nav.LAND))
+
+    def _battery_step(self, pct: float) -> None:
+        self.battery.step_pct(pct)
+        self.params.set("SIM_BAT_STEP", 0.0, notify=False)
 
     def _sync_battery_params(self) -> None:
         b, p = self.battery, self.params
@@ -801,21 +849,7 @@ class SimVehicle:
         climb, descent = float(p["MPC_Z_VEL_MAX_UP"]), float(p["MPC_Z_VEL_MAX_DN"])
         if not self.armed or self.landed:
             k.stop()
-            if (
-                self.armed
-                and self.t_sim_s - self.armed_at_s > float(p["COM_DISARM_PRFLT"])
-                and float(p["COM_DISARM_PRFLT"]) > 0
-            ):
-                if self.landed_at_s <= self.armed_at_s:
-                    self.statustext(mavlink.MAV_SEVERITY_INFO, "Disarmed by auto preflight disarming")
-                self._disarm()
-            if (
-                self.armed
-                and self.landed
-                and self.landed_at_s > self.armed_at_s
-                and self.t_sim_s - self.landed_at_s > float(p["COM_DISARM_LAND"])
-            ):
-                self._disarm()
+            self._auto_disarm()
         elif self.nav == Nav.TAKEOFF:
             tx, ty, tz = self.target
             k.step(dt_s, tx, ty, tz, self._speed(), float(p["MPC_TKO_SPEED"]), descent, acc)
@@ -829,23 +863,7 @@ class SimVehicle:
             k.step(dt_s, k.x_m, k.y_m, -1.0, self._speed(), climb, self._land_rate(), acc)
         elif self.nav == Nav.RTL:
             self._tick_rtl(dt_s, acc, climb, descent)
-        if (
-            not self.landed
-            and self.armed
-            and k.z_m <= 0.0
-            and k.vz_m_s <= 0.0
-            and self.nav in (Nav.LAND, Nav.RTL, Nav.HOLD, Nav.POSCTL)
-        ):
-            if self.nav in (Nav.LAND, Nav.RTL) or self.target[2] <= 0:
-                k.z_m = 0.0
-                k.stop()
-                self.landed = True
-                self.landed_at_s = self.t_sim_s
-                if self.nav == Nav.RTL:
-                    self.rtl_phase = ""
-        if k.z_m < 0.0:
-            k.z_m = 0.0
-        # energy
+        self._touchdown()
         airborne = not self.landed
         pw = self.battery.power_w(self.armed, airborne, k.ground_speed_m_s, k.vz_m_s)
         self.battery.drain(dt_s, pw, float(p["SIM_BAT_DRAIN"]))
@@ -855,6 +873,37 @@ class SimVehicle:
         if airborne and self.armed and self.t_sim_s - self._fence_checked_s >= FENCE_CHECK_S:
             self._fence_checked_s = self.t_sim_s
             self._check_fence()
+
+    def _auto_disarm(self) -> None:
+        """PX4's COM_DISARM_PRFLT (armed, never took off) and COM_DISARM_LAND (landed) disarms."""
+        p = self.params
+        prflt = float(p["COM_DISARM_PRFLT"])
+        if self.armed and prflt > 0 and self.t_sim_s - self.armed_at_s > prflt:
+            if self.landed_at_s <= self.armed_at_s:
+                self.statustext(mavlink.MAV_SEVERITY_INFO, "Disarmed by auto preflight disarming")
+            self._disarm()
+        if (
+            self.armed
+            and self.landed
+            and self.landed_at_s > self.armed_at_s
+            and self.t_sim_s - self.landed_at_s > float(p["COM_DISARM_LAND"])
+        ):
+            self._disarm()
+
+    def _touchdown(self) -> None:
+        """Reaching the ground while landing (or holding a setpoint at or below it) lands the vehicle."""
+        k = self.kin
+        descending = self.nav in (Nav.LAND, Nav.RTL, Nav.HOLD, Nav.POSCTL)
+        if not self.landed and self.armed and k.z_m <= 0.0 and k.vz_m_s <= 0.0 and descending:
+            if self.nav in (Nav.LAND, Nav.RTL) or self.target[2] <= 0:
+                k.z_m = 0.0
+                k.stop()
+                self.landed = True
+                self.landed_at_s = self.t_sim_s
+                if self.nav == Nav.RTL:
+                    self.rtl_phase = ""
+        if k.z_m < 0.0:
+            k.z_m = 0.0
 
     def _tick_rtl(self, dt_s: float, acc: float, climb: float, descent: float) -> None:
         k, p = self.kin, self.params

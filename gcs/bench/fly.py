@@ -66,8 +66,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
+def grid_homes(data: dict, spacing_m: float, per_row: int = 25) -> None:
+    """Homes on a square-ish grid around the fence centre (a 250-vehicle row would leave the fence)."""
+    from gcs.fly.demo import CENTER
+    from gcs.geo import LocalFrame
+
+    frame = LocalFrame(*CENTER)
+    n = len(data["vehicles"])
+    rows = (n + per_row - 1) // per_row
+    for i, v in enumerate(data["vehicles"]):
+        x = (i % per_row - (min(n, per_row) - 1) / 2) * spacing_m
+        y = (i // per_row - (rows - 1) / 2) * spacing_m
+        lat, lon = frame.to_latlon(x, y)
+        v["home"]["lat"], v["home"]["lon"] = float(lat), float(lon)
+
+
 def _one(n: int, periods: int, scale: float, workdir: Path, links: str = "own") -> dict:
     from gcs.config import parse_fleet
+    from gcs.errors import InfeasibleError
     from gcs.fly.controller import Controller, LiveFleet, RunOptions, default_executor_threads
     from gcs.fly.demo import demo_feed, demo_fleet_dict, free_udp_ports
     from gcs.fly.log import FlightLog
@@ -75,6 +91,7 @@ def _one(n: int, periods: int, scale: float, workdir: Path, links: str = "own") 
 
     ports = free_udp_ports(n) if links == "own" else free_udp_ports(1) * n
     data = demo_fleet_dict(ports, ues=max(60, 10 * n), spacing_m=8.0)
+    grid_homes(data, spacing_m=8.0)
     for v in data["vehicles"]:
         v["connection"] = v["connection"].replace("0.0.0.0", "127.0.0.1")
     data["timeouts"]["connect_s"] = 30.0 + n
@@ -111,9 +128,15 @@ def _one(n: int, periods: int, scale: float, workdir: Path, links: str = "own") 
             return summary
 
         t0, cpu0, channel0 = time.monotonic(), time.process_time(), MAVSDK_EVENTS["channel"]
-        s = asyncio.run(go())
+        dropped0 = MAVSDK_EVENTS["dropped_callbacks"]
+        try:
+            s = asyncio.run(go())
+        except InfeasibleError as err:  # nobody passed preflight: a result of this size, not the end of the bench
+            failure = str(err)
+            s = None
         wall, cpu = time.monotonic() - t0, time.process_time() - cpu0
         channel_errors = MAVSDK_EVENTS["channel"] - channel0
+        dropped = MAVSDK_EVENTS["dropped_callbacks"] - dropped0
     finally:
         sim.terminate()
         try:
@@ -122,6 +145,15 @@ def _one(n: int, periods: int, scale: float, workdir: Path, links: str = "own") 
             sim.kill()
     recs = log.records
     pre = next(r for r in recs if r["type"] == "preflight")["vehicles"]
+    if s is None:
+        return {
+            "vehicles": n,
+            "links": links,
+            "ready": 0,
+            "error": failure[:300],
+            "not_ready": {k: v.get("note") for k, v in pre.items()},
+            "wall_s": wall,
+        }
     cmds = [r for r in recs if r["type"] == "command" and r["cmd"] == "reposition"]
     ack = [r["latency_ms"] for r in cmds if r.get("latency_ms") is not None]
     lat = s.tick_latency_s
@@ -144,6 +176,7 @@ def _one(n: int, periods: int, scale: float, workdir: Path, links: str = "own") 
         "service_cpu_pct": 100.0 * cpu / wall if wall > 0 else None,
         "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "channel_errors": channel_errors,
+        "dropped_callbacks": dropped,
     }
 
 
@@ -172,18 +205,22 @@ def main(args: argparse.Namespace) -> int:
 
     print(
         f"{'vehicles':>8} {'links':>6} {'ready':>5} {'periods':>7} {'tick ms (med/max)':>18} {'plan alone ms':>14} "
-        f"{'ACK ms (med/max)':>17} {'accepted':>9} {'CPU %':>6} {'RSS MB':>7} {'no channel':>10}"
+        f"{'ACK ms (med/max)':>17} {'accepted':>9} {'CPU %':>6} {'RSS MB':>7} {'no channel':>10} {'dropped cb':>10}"
     )
     for r in rows:
+        if "error" in r:
+            print(f"{r['vehicles']:>8} {r['links']:>6} {0:>5}  {r['error'][:150]}")
+            continue
         print(
             f"{r['vehicles']:>8} {r['links']:>6} {r['ready']:>5} {r['periods']:>7} "
             f"{f(r['tick_latency_ms_median']) + '/' + f(r['tick_latency_ms_max']):>18} {f(r['plan_ms_median']):>14} "
             f"{f(r['ack_ms_median']) + '/' + f(r['ack_ms_max']):>17} {str(r['accepted']) + '/' + str(r['commands']):>9} "
-            f"{f(r['service_cpu_pct']):>6} {f(r['rss_mb']):>7} {r['channel_errors']:>10}"
+            f"{f(r['service_cpu_pct']):>6} {f(r['rss_mb']):>7} {r['channel_errors']:>10} {r['dropped_callbacks']:>10}"
         )
     print(
         "tick = the fix that closes a period arrives -> last COMMAND_ACK of the period in (prediction, planning, gates, "
         "all vehicles' round trips); CPU % = service process CPU time / wall (100 = one core; the simulator runs in "
-        "its own process); RSS = peak so far; no channel = MAVSDK 'Could not get a MAVLink channel' messages"
+        "its own process); RSS = peak so far; no channel = MAVSDK 'Could not get a MAVLink channel' messages; "
+        "dropped cb = telemetry callbacks libmavsdk dropped because Python did not keep up"
     )
     return 0

@@ -89,13 +89,22 @@ def fmt_ll(p: list[float]) -> str:
     return f"{p[0]:.6f},{p[1]:.6f}"
 
 
+#: Above this many vehicles the period table shows a summary line and only the exceptions.
+MAX_TABLE_ROWS = 20
+
+
 def table(rec: dict[str, Any]) -> str:
     """One period as a readable table (UAV, from, to, distance, energy, UEs covered)."""
     head = f"period {rec['period']}  feed t={rec['feed_t']:.0f} s  UEs {rec.get('n_ues', 0)}  coverage {100 * rec.get('coverage_ratio', 0):.1f}%"
     if rec.get("prediction"):
         head += f"  (predicted {rec['prediction']['lead_s']:.0f} s ahead, mean shift {rec['prediction']['mean_shift_m']:.0f} m)"
     lines = [head, f"  {'UAV':<8} {'from':<22} {'to':<22} {'dist m':>8} {'energy kJ':>10} {'UEs':>5}  result"]
-    for r in rec["rows"]:
+    rows = rec["rows"]
+    if len(rows) > MAX_TABLE_ROWS:  # a big fleet: the summary, then only the vehicles that need a look
+        ok = [r for r in rows if r["result"] in ("ACCEPTED", "ASSUMED")]
+        lines.insert(1, f"  {len(rows)} repositions, {len(ok)} acknowledged; rows below: the others (all in --json)")
+        rows = [r for r in rows if r not in ok]
+    for r in rows:
         lines.append(
             f"  {r['uav']:<8} {fmt_ll(r['from']):<22} {fmt_ll(r['to']):<22} {r['distance_m']:>8.1f} {r['energy_j'] / 1e3:>10.2f} {r['ues_covered']:>5d}  {r['result']}"
         )

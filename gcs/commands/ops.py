@@ -153,7 +153,38 @@ def _f(x: Any, fmt: str) -> str:
     return "-" if x is None else format(x, fmt)
 
 
+#: Above this many vehicles ``gcs ops status`` prints a summary line and only the vehicles that need a look.
+MAX_STATUS_ROWS = 20
+
+
+def needs_a_look(r: dict[str, Any]) -> bool:
+    """Not connected, link lost, failsafe text, or battery unknown: what a crew must see at once."""
+    return not r["connected"] or not r["link_ok"] or r["battery_pct"] is None or bool(r.get("last_text"))
+
+
+def status_summary(rows: list[dict[str, Any]]) -> str:
+    up = [r for r in rows if r["connected"]]
+    modes: dict[str, int] = {}
+    for r in up:
+        modes[r["mode"]] = modes.get(r["mode"], 0) + 1
+    bat = [r["battery_pct"] for r in up if r["battery_pct"] is not None]
+    return (
+        f"{len(rows)} vehicles: {len(up)} connected, {sum(r['link_ok'] for r in up)} link ok, "
+        f"{sum(r['armed'] for r in up)} armed, {sum(r['in_air'] for r in up)} in air; "
+        + ", ".join(f"{m} {n}" for m, n in sorted(modes.items()))
+        + (f"; battery min {min(bat):.0f}%" if bat else "")
+    )
+
+
 def status_lines(rows: list[dict[str, Any]]) -> list[str]:
+    if len(rows) > MAX_STATUS_ROWS:
+        odd = [r for r in rows if needs_a_look(r)]
+        head = [status_summary(rows), f"{len(odd)} need a look (all vehicles: --json)"]
+        return head + (_status_table(odd) if odd else [])
+    return _status_table(rows)
+
+
+def _status_table(rows: list[dict[str, Any]]) -> list[str]:
     w = max(8, *(len(r["id"]) for r in rows))
     out = [
         f"{'vehicle':<{w}}  {'mode':<14} {'armed':<5} {'air':<4} {'lat':>11} {'lon':>12} {'alt m':>6} {'batt %':>6} {'link s':>6}  note"

@@ -20,6 +20,7 @@ heard instead when it is not there.
 from __future__ import annotations
 
 import asyncio
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -28,6 +29,13 @@ from typing import Any
 
 #: How often a vehicle waiting for its system id looks again (only while connecting).
 DISCOVERY_POLL_S = 0.1
+#: MAVSDK runs every telemetry callback of a link on one thread, and each needs the GIL. With Python's
+#: default 5 ms switch interval a busy event loop lets through ~200 callbacks/s, and libmavsdk drops the
+#: rest ("a subscriber is not keeping up"); 250 vehicles send ~3000/s. The interval is lowered to this.
+GIL_SWITCH_INTERVAL_S = 0.0005
+#: Mission-protocol transfers (fence upload / download) in flight at once on one link. Each is a
+#: request/answer chain; 250 at once on one radio or port time out together, a few at a time finish.
+TRANSFERS_PER_LINK = 8
 
 
 class WedgedError(RuntimeError):
@@ -58,6 +66,7 @@ class MavLink:
         self._systems: dict[int, Any] = {}
         self._users = 0
         self._closed = False
+        self.transfers = asyncio.Semaphore(TRANSFERS_PER_LINK)  # bounds fence transfers on this link
 
     # ------------------------------------------------------------------ lifetime
     def attach(self) -> None:
@@ -72,6 +81,9 @@ class MavLink:
                 raise LinkError(f"{self.url}: link closed")
             from mavsdk import Configuration, Mavsdk
             from mavsdk.component_type import ComponentType
+
+            if sys.getswitchinterval() > GIL_SWITCH_INTERVAL_S:
+                sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
 
             mav = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
             try:

@@ -31,6 +31,7 @@ import json
 import math
 import re
 import time
+import weakref
 from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
@@ -38,6 +39,7 @@ from typing import Any
 
 from ..config import Fleet, Vehicle, connection_key
 from ..geo import distance_m
+from ..mavlink import MAV_MODE_FLAG_SAFETY_ARMED
 from . import dialect
 from .dialect import MavCommand
 from .link import LinkError, MavLink, WedgedError
@@ -133,6 +135,91 @@ class VehicleError(Exception):
     """A vehicle could not be connected or prepared; the message names the vehicle and the reason."""
 
 
+class _Poller:
+    """One task per event loop that checks every pending :meth:`UavLink.wait_for` each ``POLL_S``.
+
+    250 vehicles waiting for telemetry cost one wakeup per tick instead of 250 sleeping loops.
+    """
+
+    POLL_S = 0.1
+    _by_loop: weakref.WeakKeyDictionary[asyncio.AbstractEventLoop, _Poller] = weakref.WeakKeyDictionary()
+
+    def __init__(self) -> None:
+        self._waiters: list[tuple[Callable[[], bool], asyncio.Future[bool], float]] = []
+        self._task: asyncio.Task[None] | None = None
+
+    @classmethod
+    def of_running_loop(cls) -> _Poller:
+        loop = asyncio.get_running_loop()
+        poller = cls._by_loop.get(loop)
+        if poller is None:
+            poller = cls._by_loop[loop] = cls()
+        return poller
+
+    async def wait(self, check: Callable[[], bool], timeout_s: float) -> bool:
+        if check():
+            return True
+        fut: asyncio.Future[bool] = asyncio.get_running_loop().create_future()
+        self._waiters.append((check, fut, time.monotonic() + timeout_s))
+        if self._task is None or self._task.done():
+            self._task = asyncio.ensure_future(self._run())
+        return await fut
+
+    async def _run(self) -> None:
+        while self._waiters:
+            await asyncio.sleep(self.POLL_S)
+            now, keep = time.monotonic(), []
+            for check, fut, deadline in self._waiters:
+                if fut.done():  # the waiter was cancelled
+                    continue
+                try:
+                    ok = check()
+                except Exception as err:  # a broken predicate fails its own waiter, never the others
+                    fut.set_exception(err)
+                    continue
+                if ok or now >= deadline:
+                    fut.set_result(ok)
+                else:
+                    keep.append((check, fut, deadline))
+            self._waiters = keep
+
+
+class _Refresher:
+    """One task per event loop that refreshes every connected vehicle's telemetry each ``PERIOD_S``."""
+
+    PERIOD_S = 0.25
+    _by_loop: weakref.WeakKeyDictionary[asyncio.AbstractEventLoop, _Refresher] = weakref.WeakKeyDictionary()
+
+    def __init__(self) -> None:
+        self._links: weakref.WeakSet[UavLink] = weakref.WeakSet()
+        self._task: asyncio.Task[None] | None = None
+
+    @classmethod
+    def of_running_loop(cls) -> _Refresher:
+        loop = asyncio.get_running_loop()
+        r = cls._by_loop.get(loop)
+        if r is None:
+            r = cls._by_loop[loop] = cls()
+        return r
+
+    def add(self, link: UavLink) -> None:
+        self._links.add(link)
+        if self._task is None or self._task.done():
+            self._task = asyncio.ensure_future(self._run())
+
+    async def _run(self) -> None:
+        while True:
+            links = [link for link in self._links if link.connected]
+            if not links:
+                return
+            for link in links:
+                try:
+                    link.refresh()
+                except RuntimeError:  # destroyed under us (closing): skip it
+                    continue
+            await asyncio.sleep(self.PERIOD_S)
+
+
 def open_links(vehicles: Iterable[Vehicle], fleet: Fleet, threads: int | None = None) -> dict[str, UavLink]:
     """One :class:`UavLink` per vehicle, and one :class:`MavLink` per distinct connection (vehicles share it).
 
@@ -221,27 +308,6 @@ class UavLink:
         t = p["telemetry"]
         now = time.monotonic
 
-        def on_position(pos: Any, _ud: Any) -> None:
-            tel.lat, tel.lon = pos.latitude_deg, pos.longitude_deg
-            tel.alt_amsl_m, tel.rel_alt_m = pos.absolute_altitude_m, pos.relative_altitude_m
-            tel.position_at = now()
-
-        def on_battery(b: Any, _ud: Any) -> None:
-            tel.battery_pct = b.remaining_percent  # MAVSDK 4.x: 0..100
-            tel.voltage_v = b.voltage_v
-            tel.battery_at = now()
-
-        def on_home(h: Any, _ud: Any) -> None:
-            tel.home_lat, tel.home_lon, tel.home_amsl_m = h.latitude_deg, h.longitude_deg, h.absolute_altitude_m
-
-        def on_health(h: Any, _ud: Any) -> None:
-            tel.health_ok = bool(h.is_global_position_ok and h.is_home_position_ok)
-            tel.armable = bool(h.is_armable)
-
-        def on_gps(g: Any, _ud: Any) -> None:
-            tel.gps_fix, tel.gps_fix_name = int(g.fix_type), getattr(g.fix_type, "name", str(g.fix_type))
-            tel.gps_satellites, tel.gps_at = int(g.num_satellites), now()
-
         def on_status(s: Any, _ud: Any) -> None:
             tel.status_texts.append((round(time.time(), 3), s.type.name, s.text))
 
@@ -249,24 +315,58 @@ class UavLink:
             if msg.component_id == 1:  # MavlinkDirect delivers this system's messages only
                 tel.heartbeat_at = now()
                 tel.heartbeats += 1
+                m = _BASE_MODE.search(msg.fields_json)  # armed from the same HEARTBEAT: one callback, not two
+                if m:
+                    tel.armed = bool(int(m.group(1)) & MAV_MODE_FLAG_SAFETY_ARMED)
 
         def on_connected(c: bool, _ud: Any) -> None:
             tel.connected = bool(c)
 
-        t.subscribe_position(on_position)
-        t.subscribe_battery(on_battery)
-        t.subscribe_home(on_home)
-        t.subscribe_health(on_health)
-        t.subscribe_gps_info(on_gps)
-        t.subscribe_in_air(lambda v, _ud: setattr(tel, "in_air", bool(v)))
-        t.subscribe_armed(lambda v, _ud: setattr(tel, "armed", bool(v)))
-        t.subscribe_flight_mode(lambda m, _ud: setattr(tel, "flight_mode", m.name))
-        t.subscribe_landed_state(lambda s, _ud: setattr(tel, "landed_state", s.name))
         t.subscribe_status_text(on_status)
         p["direct"].subscribe_message("HEARTBEAT", on_heartbeat)
         system.subscribe_is_connected(on_connected)
         tel.connected = bool(system.is_connected())
         tel.heartbeat_at = now()  # discovery just heard it
+        self.refresh()
+        _Refresher.of_running_loop().add(self)
+
+    def refresh(self) -> None:
+        """Copy the latest telemetry from MAVSDK's own cache into :attr:`tel` (getters: no network, no callback).
+
+        Why not one subscription per value: libmavsdk runs every callback of a link on one
+        thread, each needing the GIL; at 250 vehicles on one link (~11 callbacks/s each) it
+        fell behind and dropped callbacks -- among them the results of fence uploads. One
+        batched read per vehicle every :attr:`_Refresher.PERIOD_S` costs a few microseconds per
+        value on the event loop instead. Only the heartbeat (link age, armed) and status texts
+        still arrive as callbacks.
+        """
+        t = self._plugins.get("telemetry")
+        if t is None:
+            return
+        tel, now = self.tel, time.monotonic()
+        pos = t.position()
+        if math.isfinite(pos.latitude_deg) and (pos.latitude_deg, pos.longitude_deg) != (tel.lat, tel.lon):
+            tel.position_at = now
+        tel.lat, tel.lon = pos.latitude_deg, pos.longitude_deg
+        tel.alt_amsl_m, tel.rel_alt_m = pos.absolute_altitude_m, pos.relative_altitude_m
+        if math.isfinite(pos.latitude_deg) and not math.isfinite(tel.position_at):
+            tel.position_at = now
+        b = t.battery()
+        if math.isfinite(b.remaining_percent):
+            tel.battery_pct, tel.voltage_v, tel.battery_at = b.remaining_percent, b.voltage_v, now  # 0..100
+        h = t.home()
+        tel.home_lat, tel.home_lon, tel.home_amsl_m = h.latitude_deg, h.longitude_deg, h.absolute_altitude_m
+        health = t.health()
+        tel.health_ok = bool(health.is_global_position_ok and health.is_home_position_ok)
+        tel.armable = bool(health.is_armable)
+        g = t.gps_info()
+        tel.gps_fix, tel.gps_fix_name = int(g.fix_type), getattr(g.fix_type, "name", str(g.fix_type))
+        tel.gps_satellites = int(g.num_satellites)
+        if tel.gps_fix > 0:
+            tel.gps_at = now
+        tel.flight_mode = t.flight_mode().name
+        landed = t.landed_state().name
+        tel.landed_state, tel.in_air = landed, landed in ("IN_AIR", "TAKING_OFF", "LANDING")
 
     # ------------------------------------------------------------------ state helpers
     @property
@@ -291,14 +391,13 @@ class UavLink:
         return float(distance_m(self.tel.lat, self.tel.lon, lat, lon))
 
     async def wait_for(self, predicate: Callable[[Telemetry], bool], timeout_s: float, poll_s: float = 0.1) -> bool:
-        """Poll the stored telemetry (no MAVSDK call) until ``predicate`` holds or ``timeout_s`` passes."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            if predicate(self.tel):
-                return True
-            if time.monotonic() >= deadline:
-                return False
-            await asyncio.sleep(poll_s)
+        """Until ``predicate`` holds on the stored telemetry (no MAVSDK call) or ``timeout_s`` passes.
+
+        Every waiting vehicle of the event loop is checked by one shared poller task
+        (:class:`_Poller`), not by a polling loop of its own; ``poll_s`` is kept for callers.
+        """
+        tel = self.tel
+        return await _Poller.of_running_loop().wait(lambda: predicate(tel), timeout_s)
 
     def source_warning(self) -> str | None:
         """Once per new address: this system id's messages now also arrive from a second source.
@@ -415,9 +514,10 @@ class UavLink:
         gf = self._plugins.get("geofence")
         if gf is None:
             raise VehicleError(f"{self.id}: not connected")
-        result, data, _ud = await self.link.callback_call(
-            gf.download_geofence_async, self.fleet.timeouts.command_s if timeout_s is None else timeout_s
-        )
+        async with self.link.transfers:  # the timeout runs from the start of this vehicle's own transfer
+            result, data, _ud = await self.link.callback_call(
+                gf.download_geofence_async, self.fleet.timeouts.command_s if timeout_s is None else timeout_s
+            )
         if result.name != "SUCCESS":
             from mavsdk.plugins.geofence import GeofenceError
 
@@ -434,9 +534,10 @@ class UavLink:
         want = fence_polygons(self.fleet)
         t0 = time.monotonic()
         try:
-            (result, _ud) = await self.link.callback_call(
-                lambda cb: gf.upload_geofence_async(GeofenceData(want, []), cb), self.fleet.timeouts.command_s
-            )
+            async with self.link.transfers:
+                (result, _ud) = await self.link.callback_call(
+                    lambda cb: gf.upload_geofence_async(GeofenceData(want, []), cb), self.fleet.timeouts.command_s
+                )
         except (TimeoutError, WedgedError, RuntimeError) as err:
             return failed(self.id, "fence_upload", err, t0)
         if result.name != "SUCCESS":
@@ -512,10 +613,12 @@ def fence_mismatch(want: list[Any], got: list[Any], tol_deg: float = 2e-7) -> st
 
 _MAVSDK_LOG: deque[tuple[str, str]] = deque(maxlen=200)
 #: Counts of MAVSDK log messages that matter at scale ("Could not get a MAVLink channel": the channel table is full).
-MAVSDK_EVENTS: dict[str, int] = {"channel": 0}
+MAVSDK_EVENTS: dict[str, int] = {"channel": 0, "dropped_callbacks": 0}
+_DROPPED = re.compile(r"Dropping subscription callbacks \((\d+) so far\)")
 #: Source addresses each system id has been heard from, in order (MAVSDK's UDP connection logs
 #: "New system on: HOST:PORT (system ID: N)" whenever a system id arrives from an address it has not seen).
 SOURCES: dict[int, list[str]] = {}
+_BASE_MODE = re.compile(r'"base_mode":\s*(\d+)')
 _NEW_SYSTEM = re.compile(r"New system on: (\S+) \(system ID: (\d+)\)")
 
 
@@ -523,6 +626,9 @@ def note_mavsdk_message(message: str) -> None:
     """Book-keeping on one libmavsdk log line: channel-table exhaustion and where each system id is heard from."""
     if "Could not get a MAVLink channel" in message:
         MAVSDK_EVENTS["channel"] += 1
+    dropped = _DROPPED.search(message)  # libmavsdk's running count, per process
+    if dropped:
+        MAVSDK_EVENTS["dropped_callbacks"] = max(MAVSDK_EVENTS["dropped_callbacks"], int(dropped.group(1)))
     m = _NEW_SYSTEM.search(message)
     if m:
         seen = SOURCES.setdefault(int(m.group(2)), [])

@@ -56,6 +56,8 @@ def test_gcs_sim_heartbeats_and_exits_cleanly(sig) -> None:
         (["--fleet", "no/such/fleet.yaml"], "no such fleet file"),
         (["--count", "0"], "--count"),
         (["--param", "NOPE=1"], "unknown parameter"),
+        (["--count", "2", "--shared-port", "99999"], "--shared-port"),
+        (["--fleet", "fleet_configs/sim-3.yaml", "--shared-port", "14549"], "--shared-port: not with --fleet"),
     ],
 )
 def test_gcs_sim_bad_input_is_one_line_exit_2(args, text, capsys) -> None:
@@ -65,3 +67,18 @@ def test_gcs_sim_bad_input_is_one_line_exit_2(args, text, capsys) -> None:
     lines = capsys.readouterr().err.strip().splitlines()
     assert rc == 2
     assert len(lines) == 1 and lines[0].startswith("error: ") and text in lines[0]
+
+
+def test_gcs_sim_shared_port_puts_every_vehicle_on_one_ground_port() -> None:
+    import argparse
+
+    from gcs.commands.sim import build_configs, register
+
+    p = argparse.ArgumentParser()
+    register(p.add_subparsers())
+    args = p.parse_args(["sim", "--count", "12", "--shared-port", "14549"])
+    cfgs = build_configs(args)
+    assert [c.port for c in cfgs] == [14549] * 12 and [c.system_id for c in cfgs] == list(range(1, 13))
+    fleet_args = p.parse_args(["sim", "--fleet", "fleet_configs/px4-sitl-12.yaml"])
+    ports = [c.port for c in build_configs(fleet_args)]
+    assert ports == [14540 + i for i in range(9)] + [14549] * 3  # PX4 SITL: instances 9.. share 14549
