@@ -36,7 +36,8 @@ SITL_MAIN = (
     "import asyncio, sys\n"
     "from gcs.config import load_fleet\n"
     "from sitl.runner import run_fleet, specs_from_fleet\n"
-    "asyncio.run(run_fleet(specs_from_fleet(load_fleet(sys.argv[1])), time_scale=float(sys.argv[2])))\n"
+    "asyncio.run(run_fleet(specs_from_fleet(load_fleet(sys.argv[1])), time_scale=float(sys.argv[2]),"
+    " tick_hz=float(sys.argv[3])))\n"
 )
 
 
@@ -64,6 +65,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="fly each size again with the operator view served and a headless chromium connected (needs chromium)",
     )
     p.set_defaults(func=main)
+
+
+def sim_tick_hz(n: int) -> float:
+    """The simulator's physics/stream tick: 50 Hz (its default) up to 100 vehicles, 20 Hz above, where one
+    simulator process ticking 250 vehicles at 50 Hz would saturate its core and slow every answer."""
+    return 50.0 if n <= 100 else 20.0
 
 
 def grid_homes(data: dict, spacing_m: float, per_row: int = 25) -> None:
@@ -99,7 +106,9 @@ def _one(n: int, periods: int, scale: float, workdir: Path, links: str = "own") 
     path.write_text(yaml.safe_dump(data))
     fleet = parse_fleet(data)
     sim = subprocess.Popen(
-        [sys.executable, "-c", SITL_MAIN, str(path), str(scale)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        [sys.executable, "-c", SITL_MAIN, str(path), str(scale), str(sim_tick_hz(n))],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
     )
     try:
         time.sleep(1.0)

@@ -509,6 +509,10 @@ class UavLink:
         return await self.send_command("reposition", dialect.reposition_command(lat, lon, alt, speed_m_s))
 
     # ------------------------------------------------------------------ geofence
+    def _transfer_s(self) -> float:
+        """A fence transfer is a chain of request/answer pairs (count, each item, ack): three command timeouts."""
+        return 3.0 * self.fleet.timeouts.command_s
+
     async def download_fence(self, timeout_s: float | None = None) -> Any:
         """The polygons on board (MAVSDK ``GeofenceData``); raises like a plugin call (TimeoutError, WedgedError ...)."""
         gf = self._plugins.get("geofence")
@@ -516,7 +520,7 @@ class UavLink:
             raise VehicleError(f"{self.id}: not connected")
         async with self.link.transfers:  # the timeout runs from the start of this vehicle's own transfer
             result, data, _ud = await self.link.callback_call(
-                gf.download_geofence_async, self.fleet.timeouts.command_s if timeout_s is None else timeout_s
+                gf.download_geofence_async, self._transfer_s() if timeout_s is None else timeout_s
             )
         if result.name != "SUCCESS":
             from mavsdk.plugins.geofence import GeofenceError
@@ -536,7 +540,7 @@ class UavLink:
         try:
             async with self.link.transfers:
                 (result, _ud) = await self.link.callback_call(
-                    lambda cb: gf.upload_geofence_async(GeofenceData(want, []), cb), self.fleet.timeouts.command_s
+                    lambda cb: gf.upload_geofence_async(GeofenceData(want, []), cb), self._transfer_s()
                 )
         except (TimeoutError, WedgedError, RuntimeError) as err:
             return failed(self.id, "fence_upload", err, t0)
