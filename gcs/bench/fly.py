@@ -30,6 +30,7 @@ EPILOG = """examples:
   gcs bench fly --sizes 3,10 --periods 2 --json
   gcs bench fly --sizes 10,50,100,250 --links shared    # every vehicle on one UDP port (one MAVSDK link)
   gcs bench fly --sizes 10,50 --links own               # one port, one MAVSDK instance per vehicle
+  gcs bench fly --sizes 3,10 --ui     # each size twice: operator view off, then on with a headless chromium
 """
 
 SITL_MAIN = (
@@ -88,7 +89,7 @@ def grid_homes(data: dict, spacing_m: float, per_row: int = 25) -> None:
         v["home"]["lat"], v["home"]["lon"] = float(lat), float(lon)
 
 
-def _one(n: int, periods: int, scale: float, workdir: Path, links: str = "own") -> dict:
+def _one(n: int, periods: int, scale: float, workdir: Path, links: str = "own", ui: bool = False) -> dict:
     from gcs.config import parse_fleet
     from gcs.errors import InfeasibleError
     from gcs.fly.controller import Controller, LiveFleet, RunOptions, default_executor_threads
@@ -205,6 +206,8 @@ def main(args: argparse.Namespace) -> int:
         for n in sizes:
             print(f"bench fly: {n} vehicles ...", file=sys.stderr, flush=True)
             rows.append(_one(n, args.periods, args.time_scale, Path(tmp), args.links))
+            if args.ui:
+                rows.append(_one(n, args.periods, args.time_scale, Path(tmp), args.links, ui=True))
     if args.json:
         print(json.dumps({"results": rows}, separators=(",", ":")))
         return 0
@@ -213,7 +216,7 @@ def main(args: argparse.Namespace) -> int:
         return "-" if x is None else f"{x:.1f}"
 
     print(
-        f"{'vehicles':>8} {'links':>6} {'ready':>5} {'periods':>7} {'tick ms (med/max)':>18} {'plan alone ms':>14} "
+        f"{'vehicles':>8} {'links':>6} {'operator view':>17} {'ready':>5} {'periods':>7} {'tick ms (med/max)':>18} {'plan alone ms':>14} "
         f"{'ACK ms (med/max)':>17} {'accepted':>9} {'CPU %':>6} {'RSS MB':>7} {'no channel':>10} {'dropped cb':>10}"
     )
     for r in rows:
@@ -221,7 +224,7 @@ def main(args: argparse.Namespace) -> int:
             print(f"{r['vehicles']:>8} {r['links']:>6} {0:>5}  {r['error'][:150]}")
             continue
         print(
-            f"{r['vehicles']:>8} {r['links']:>6} {r['ready']:>5} {r['periods']:>7} "
+            f"{r['vehicles']:>8} {r['links']:>6} {r['ui']:>17} {r['ready']:>5} {r['periods']:>7} "
             f"{f(r['tick_latency_ms_median']) + '/' + f(r['tick_latency_ms_max']):>18} {f(r['plan_ms_median']):>14} "
             f"{f(r['ack_ms_median']) + '/' + f(r['ack_ms_max']):>17} {str(r['accepted']) + '/' + str(r['commands']):>9} "
             f"{f(r['service_cpu_pct']):>6} {f(r['rss_mb']):>7} {r['channel_errors']:>10} {r['dropped_callbacks']:>10}"
