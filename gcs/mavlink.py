@@ -21,7 +21,6 @@ MAV_CMD_DO_SET_MODE = mav.MAV_CMD_DO_SET_MODE
 MAV_CMD_DO_REPOSITION = mav.MAV_CMD_DO_REPOSITION
 MAV_FRAME_GLOBAL_INT = mav.MAV_FRAME_GLOBAL_INT
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-MAV_MODE_FLAG_SAFETY_ARMED = mav.MAV_MODE_FLAG_SAFETY_ARMED
 MAV_DO_REPOSITION_FLAGS_CHANGE_MODE = mav.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
 #: MAV_RESULT 9 was added to common.xml after the pymavlink release we pin; current PX4 sends it for a
 #: COMMAND_INT in a frame it does not take (mavlink_receiver.cpp), so it is named here, once.

@@ -29,9 +29,9 @@ from typing import Any
 
 #: How often a vehicle waiting for its system id looks again (only while connecting).
 DISCOVERY_POLL_S = 0.1
-#: MAVSDK runs every telemetry callback of a link on one thread, and each needs the GIL. With Python's
-#: default 5 ms switch interval a busy event loop lets through ~200 callbacks/s, and libmavsdk drops the
-#: rest ("a subscriber is not keeping up"); 250 vehicles send ~3000/s. The interval is lowered to this.
+#: MAVSDK runs every callback of a link (command ACKs, heartbeats, status texts) on one thread, and each
+#: needs the GIL. With Python's default 5 ms switch interval a busy event loop lets through ~200 callbacks/s
+#: and libmavsdk drops the rest ("a subscriber is not keeping up"); the interval is lowered to this.
 GIL_SWITCH_INTERVAL_S = 0.0005
 #: Mission-protocol transfers (fence upload / download) in flight at once on one link. Each is a
 #: request/answer chain; 250 at once on one radio or port time out together, a few at a time finish.

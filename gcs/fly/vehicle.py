@@ -39,7 +39,6 @@ from typing import Any
 
 from ..config import Fleet, Vehicle, connection_key
 from ..geo import distance_m
-from ..mavlink import MAV_MODE_FLAG_SAFETY_ARMED
 from . import dialect
 from .dialect import MavCommand
 from .link import LinkError, MavLink, WedgedError
@@ -311,19 +310,19 @@ class UavLink:
         def on_status(s: Any, _ud: Any) -> None:
             tel.status_texts.append((round(time.time(), 3), s.type.name, s.text))
 
-        def on_heartbeat(msg: Any, _ud: Any) -> None:
-            if msg.component_id == 1:  # MavlinkDirect delivers this system's messages only
-                tel.heartbeat_at = now()
-                tel.heartbeats += 1
-                m = _BASE_MODE.search(msg.fields_json)  # armed from the same HEARTBEAT: one callback, not two
-                if m:
-                    tel.armed = bool(int(m.group(1)) & MAV_MODE_FLAG_SAFETY_ARMED)
+        def on_armed(armed: bool) -> None:
+            # MAVSDK's Telemetry calls this once per HEARTBEAT of this system's autopilot: the link clock.
+            # Not a MavlinkDirect subscription: in MAVSDK 4.1.0 every MavlinkDirect subscriber looks at every
+            # message of the whole link, so 160 vehicles on one port starved the link (no ACK came through).
+            tel.heartbeat_at = now()
+            tel.heartbeats += 1
+            tel.armed = bool(armed)
 
         def on_connected(c: bool, _ud: Any) -> None:
             tel.connected = bool(c)
 
         t.subscribe_status_text(on_status)
-        p["direct"].subscribe_message("HEARTBEAT", on_heartbeat)
+        t.subscribe_armed(lambda a, _ud: on_armed(a))
         system.subscribe_is_connected(on_connected)
         tel.connected = bool(system.is_connected())
         tel.heartbeat_at = now()  # discovery just heard it
@@ -337,7 +336,7 @@ class UavLink:
         thread, each needing the GIL; at 250 vehicles on one link (~11 callbacks/s each) it
         fell behind and dropped callbacks -- among them the results of fence uploads. One
         batched read per vehicle every :attr:`_Refresher.PERIOD_S` costs a few microseconds per
-        value on the event loop instead. Only the heartbeat (link age, armed) and status texts
+        value on the event loop instead. Only the heartbeat (``armed``: link age) and status texts
         still arrive as callbacks.
         """
         t = self._plugins.get("telemetry")
@@ -622,7 +621,6 @@ _DROPPED = re.compile(r"Dropping subscription callbacks \((\d+) so far\)")
 #: Source addresses each system id has been heard from, in order (MAVSDK's UDP connection logs
 #: "New system on: HOST:PORT (system ID: N)" whenever a system id arrives from an address it has not seen).
 SOURCES: dict[int, list[str]] = {}
-_BASE_MODE = re.compile(r'"base_mode":\s*(\d+)')
 _NEW_SYSTEM = re.compile(r"New system on: (\S+) \(system ID: (\d+)\)")
 
 
