@@ -60,9 +60,22 @@ class Subscriber:
 class Hub:
     """Records in (``publish``), projected and serialised records out (``subscribe``)."""
 
-    def __init__(self, *, queue_size: int = QUEUE_SIZE, report: bool = True) -> None:
+    def __init__(
+        self,
+        *,
+        queue_size: int = QUEUE_SIZE,
+        report: bool = True,
+        report_only_watched: bool = False,
+        defer_s: float = 0.0,
+    ) -> None:
         self.queue_size = queue_size
+        # live runs: start projecting a burst of records (a period boundary: ues, prediction, plan, commands)
+        # this long after its first record, so the hub's work falls after the period's commands are out
+        self.defer_s = defer_s
         self.report_enabled = report
+        # live runs: recompute the report only while a browser is connected (it costs a worker thread)
+        self.report_only_watched = report_only_watched
+        self._watched = asyncio.Event()
         self.raw: list[dict[str, Any]] = []  # as logged, for the report
         self.backlog: list[str] = []  # as the page reads them
         self.report_msg: str | None = None
@@ -100,10 +113,13 @@ class Hub:
         """The backlog so far and a queue of everything after it (no gap, no overlap: no await in between)."""
         sub = Subscriber(self.queue_size)
         self._subs.add(sub)
+        self._watched.set()
         return list(self.backlog), sub
 
     def unsubscribe(self, sub: Subscriber) -> None:
         self._subs.discard(sub)
+        if not self._subs:
+            self._watched.clear()
 
     @property
     def subscribers(self) -> int:
@@ -146,6 +162,8 @@ class Hub:
     async def _run(self) -> None:
         while True:
             await self._wake.wait()
+            if self.defer_s:
+                await asyncio.sleep(self.defer_s)
             self._wake.clear()
             batch, self._pending = self._pending, []
             if not batch:
@@ -166,6 +184,9 @@ class Hub:
     async def _reports(self) -> None:
         while True:
             await self._report_dirty.wait()
+            if self.report_only_watched:
+                await self._watched.wait()
+            await asyncio.sleep(4 * self.defer_s)  # after the period's commands and their first arrivals
             self._report_dirty.clear()
             contents = LogContents(list(self.raw))
             try:

@@ -13,13 +13,16 @@ from ..fly.log import FlightLog
 from .hub import Hub
 from .server import UiOptions, serve
 
+#: Live records reach the page this much later than the log (a burst is projected in one go, after the tick).
+LIVE_DEFER_S = 0.25
+
 
 @asynccontextmanager
 async def live_view(
     log: FlightLog, opts: UiOptions, title: str, *, hub: Hub | None = None, announce: bool = True
 ) -> AsyncIterator[str]:
     """While inside, every record ``log`` writes is also streamed to the page; yields the page's URL."""
-    hub = hub or Hub()
+    hub = hub or Hub(report_only_watched=True, defer_s=LIVE_DEFER_S)
     log.tap(hub.publish)
     async with serve(hub, opts, mode="live", title=title, announce=announce) as url:
         yield url
@@ -44,7 +47,7 @@ async def watched_by_browser(log: FlightLog) -> AsyncIterator[Hub]:
     """Serve ``log`` on a free loopback port with a headless chromium connected (benchmarks); yields the hub."""
     from .browser import headless_chromium
 
-    hub = Hub()
+    hub = Hub(report_only_watched=True, defer_s=LIVE_DEFER_S)
     async with live_view(log, UiOptions("127.0.0.1", 0), "bench", hub=hub, announce=False) as url:
         with headless_chromium(url):
             for _ in range(200):  # until the page has subscribed (at most ~20 s on a loaded machine)

@@ -113,7 +113,7 @@ def build_app(hub: Hub, opts: UiOptions, *, mode: str, title: str) -> web.Applic
     tile_origin = ""
     if opts.tiles:
         u = urlsplit(opts.tiles)
-        tile_origin = f" {u.scheme}://{u.netloc.split('{')[0] or u.netloc}"
+        tile_origin = f" {u.scheme}://{u.netloc.replace('{s}', '*')}"
     csp = (
         "default-src 'none'; script-src 'self'; style-src 'self'; connect-src 'self'; "
         f"img-src 'self' data:{tile_origin}; base-uri 'none'; form-action 'none'; frame-ancestors 'none'"
@@ -129,7 +129,7 @@ def build_app(hub: Hub, opts: UiOptions, *, mode: str, title: str) -> web.Applic
             request["set_cookie"] = request.query.get("token") is not None
         elif not is_loopback(request.url.host or ""):
             return web.Response(status=403, text="403: loopback-only view; the Host header is not a loopback name\n")
-        return await handler(request)  # type: ignore[no-any-return]
+        return await handler(request)
 
     async def headers(request: web.Request, response: web.StreamResponse) -> None:
         response.headers["Content-Security-Policy"] = csp

@@ -123,3 +123,84 @@ def test_live_view_then_replay_of_the_killed_run(tmp_path, page):
         except subprocess.TimeoutExpired:
             proc.kill()
     assert proc.returncode == 0
+
+
+def png_1px() -> bytes:
+    """A valid 1x1 RGBA PNG (what a tile server answers), built with zlib."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    ihdr = struct.pack(">IIBBBBB", 1, 1, 8, 6, 0, 0, 0)
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", ihdr)
+        + chunk(b"IDAT", zlib.compress(b"\x00\x30\x50\x70\xff"))
+        + chunk(b"IEND", b"")
+    )
+
+
+def test_replay_with_exclusion_zone_and_optional_tiles(tmp_path, page):
+    """An exclusion zone is drawn; ``--tiles`` asks a (local) XYZ server for the tile under the fence centre."""
+    import http.server
+
+    from pyproj import Transformer
+
+    from gcs.config import parse_fleet
+
+    d = loopback_fleet_dict(3)  # the demo's fleet: T = 30 s, a dry run takes a second or two
+    d["geofence"]["exclusions"] = [
+        [[39.9870, 116.3100], [39.9870, 116.3125], [39.9882, 116.3125], [39.9882, 116.3100], [39.9870, 116.3100]]
+    ]
+    fleet_path, _ = write_fleet(tmp_path, d)
+    log_path = tmp_path / "dry.jsonl"
+    subprocess.run(
+        [sys.executable, "-m", "gcs.cli", "fly", "--fleet", str(fleet_path), "--dry-run", "--periods", "1"]
+        + ["--log", str(log_path), "--json"],
+        check=True,
+        stdout=subprocess.DEVNULL,
+        timeout=120,
+    )
+    asked: list[str] = []
+
+    class Tiles(http.server.BaseHTTPRequestHandler):
+        def do_GET(self):  # noqa: N802 - http.server's name
+            asked.append(self.path)
+            self.send_response(200)
+            self.send_header("Content-Type", "image/png")
+            self.end_headers()
+            self.wfile.write(png_1px())
+
+        def log_message(self, *a):
+            pass
+
+    srv = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Tiles)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    tpl = f"http://127.0.0.1:{srv.server_address[1]}/{{z}}/{{x}}/{{y}}.png"
+    proc, lines = start_gcs("view", str(log_path), "--ui", "127.0.0.1:0", "--tiles", tpl)
+    try:
+        page.goto(wait_url(proc, lines))
+        page.wait_for_function("gcsui.snapshot().synced && gcsui.snapshot().stats.fenceDrawn", timeout=20_000)
+        deadline = time.monotonic() + 10
+        while not asked and time.monotonic() < deadline:
+            time.sleep(0.1)
+        page.screenshot(path=str(tmp_path / "ui-exclusion-tiles.png"))
+        ui = page.evaluate("gcsui.state.ui")
+        assert len(ui["exclusions"]) == 1 and len(ui["exclusions"][0]) == 5
+    finally:
+        proc.terminate()
+        proc.wait(10)
+        srv.shutdown()
+    # the tile under the fence centre at the zoom the page chose, by pyproj's Web Mercator (not the page's maths)
+    fleet = parse_fleet(d, "fleet")
+    ref = fleet.geofence.fence().local
+    mx, my = Transformer.from_crs("EPSG:4326", "EPSG:3857", always_xy=True).transform(ref.ref_lon_deg, ref.ref_lat_deg)
+    zooms = {int(p.split("/")[1]) for p in asked}
+    assert len(zooms) == 1, asked
+    z = zooms.pop()
+    assert 13 <= z <= 18  # a ~900 m fence on a 1000 px map
+    size = 2 * 20037508.342789244 / 2**z
+    centre = f"/{z}/{int((mx + 20037508.342789244) // size)}/{int((20037508.342789244 - my) // size)}.png"
+    assert centre in asked, (centre, asked)

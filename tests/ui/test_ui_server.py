@@ -185,3 +185,43 @@ def test_records_projected_in_the_planner_frame(dry_log):
     assert ui["cols"][-1]["t"] == ues["t_s"][-1]  # the latest sample is always kept
     plan = to_ui(c.first("plan"), frame)
     assert all(t["x"] is not None and t["y"] is not None for t in plan["targets"])
+
+
+def test_live_report_only_while_watched_and_same_numbers_as_gcs_report(dry_log):
+    from gcs.fly.report import build_report
+
+    records = read_log(dry_log).records
+    expected = build_report(read_log(dry_log)).to_dict()
+
+    async def go():
+        hub = Hub(report_only_watched=True)
+        hub.start()
+        for r in records:
+            hub.publish(r)
+        await hub.drained()
+        await asyncio.sleep(0.3)
+        assert hub.report_msg is None  # nobody watching: no report computed
+        _, sub = hub.subscribe()
+        for _ in range(100):
+            if hub.report_msg:
+                break
+            await asyncio.sleep(0.1)
+        await hub.stop()
+        return json.loads(hub.report_msg), sub
+
+    got, sub = asyncio.run(go())
+    assert got["type"] == "ui_report" and got["records"] == len(records)
+    from gcs.fly.log import _clean
+
+    assert got["coverage_over_time"] == _clean(expected["coverage_over_time"])  # NaN -> null, as in the log
+    assert got["reactive"]["mean_coverage"] == pytest.approx(expected["reactive"]["mean_coverage"])
+
+
+def test_view_bad_logs_are_one_line_errors(tmp_path, capsys):
+    missing = tmp_path / "missing.jsonl"
+    not_a_log = tmp_path / "other.jsonl"
+    not_a_log.write_text('{"type": "ues", "t_s": []}\nnot json\n')
+    for path, why in ((missing, "cannot read flight log"), (not_a_log, "no 'start' record")):
+        assert main(["view", str(path), "--ui", "127.0.0.1:0"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and str(path) in err[0] and why in err[0], err

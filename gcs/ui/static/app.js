@@ -147,6 +147,9 @@ function connect() {
   const es = new EventSource("events");
   es.onopen = () => { $("conn").textContent = "● connected"; $("conn").className = "conn on"; };
   es.onerror = () => {
+    if (G.live && G.live.end) {  // the run is over and its log complete: nothing more will come
+      es.close(); $("conn").textContent = "● run ended"; $("conn").className = "conn"; return;
+    }
     $("conn").textContent = G.hello && G.hello.mode === "replay" ? "● loaded (server gone)" : "○ disconnected, retrying";
     $("conn").className = "conn off";
   };
@@ -459,7 +462,7 @@ function drawTiles(ctx, ui, w, h) {
   if ((tx1 - tx0 + 1) * (ty1 - ty0 + 1) > 80) return;
   ctx.globalAlpha = 0.55;
   for (let tx = tx0; tx <= tx1; tx++) for (let ty = ty0; ty <= ty1; ty++) {
-    const url = tpl.replace("{z}", z).replace("{x}", tx).replace("{y}", ty);
+    const url = tpl.replace("{z}", z).replace("{x}", tx).replace("{y}", ty).replace("{s}", "abc"[(tx + ty) % 3]);
     let img = G.tiles.get(url);
     if (!img) { img = new Image(); img.onload = requestDraw; img.src = url; G.tiles.set(url, img); }
     if (!img.complete || !img.naturalWidth) continue;
