@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
 import resource
 import statistics
 import subprocess
@@ -22,6 +23,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import NoReturn
 
 import yaml
 
@@ -210,7 +212,7 @@ def main(args: argparse.Namespace) -> int:
                 rows.append(_one(n, args.periods, args.time_scale, Path(tmp), args.links, ui=True))
     if args.json:
         print(json.dumps({"results": rows}, separators=(",", ":")))
-        return 0
+        _exit_past_libmavsdk()
 
     def f(x: float | None) -> str:
         return "-" if x is None else f"{x:.1f}"
@@ -235,4 +237,14 @@ def main(args: argparse.Namespace) -> int:
         "its own process); RSS = peak so far; no channel = MAVSDK 'Could not get a MAVLink channel' messages; "
         "dropped cb = telemetry callbacks libmavsdk dropped because Python did not keep up"
     )
+    _exit_past_libmavsdk()
     return 0
+
+
+def _exit_past_libmavsdk() -> NoReturn:
+    """Leave without libmavsdk's static destructors: with tens of MAVSDK instances in one process (``--links
+    own``) 4.1.0 aborts in them at exit ("munmap_chunk(): invalid pointer"), after every result is printed.
+    Every Mavsdk, plugin and System was destroyed in order before this (as in ``gcs bench sim``)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
