@@ -133,7 +133,17 @@ class Vehicle(_Strict):
     airframe: str = "default"
     # Which flight stack to expect; "auto" trusts the heartbeat's autopilot field.
     # The vehicle layer refuses to fly a vehicle whose heartbeat contradicts this.
-    autopilot: Literal["auto", "px4", "ardupilot"] = "auto"
+    # One of the dialects in gcs/fly/dialects/ (px4, ardupilot).
+    autopilot: str = "auto"
+
+    @field_validator("autopilot")
+    @classmethod
+    def _known_autopilot(cls, v: str) -> str:
+        from .fly import dialect  # the registry of flight stacks (pure data); imported only to check the name
+
+        if v != "auto" and v not in dialect.names():
+            raise ValueError(f"unknown autopilot {v!r}; expected auto, {', '.join(dialect.names())}")
+        return v
 
     @field_validator("connection")
     @classmethod
@@ -173,7 +183,9 @@ class Geofence(_Strict):
 
     def fence(self) -> Fence:
         return Fence(
-            tuple(map(tuple, self.inclusion)), tuple(tuple(map(tuple, z)) for z in self.exclusions), self.margin_m
+            tuple((a, b) for a, b in self.inclusion),
+            tuple(tuple((a, b) for a, b in z) for z in self.exclusions),
+            self.margin_m,
         )
 
 

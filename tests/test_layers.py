@@ -41,6 +41,7 @@ RULES: list[tuple[str, tuple[str, ...], str]] = [
 #: Deliberate exceptions, each with its reason.
 ALLOWED = {
     ("gcs.fly.demo", "sitl"): "gcs demo starts the built-in simulator in-process",
+    ("gcs.config", "gcs.fly"): "a vehicle's autopilot is checked against the dialect registry (gcs.fly.dialect)",
 }
 
 

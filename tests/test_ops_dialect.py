@@ -9,26 +9,29 @@ code), and from ArduPilot / PX4 sources quoted in the comments.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as apm
 
+from gcs import mavlink
 from gcs.fly import dialect
+from gcs.fly.dialects import px4
 
 
 def test_arducopter_mode_numbers_match_pymavlink():
     for name in ("STABILIZE", "ALT_HOLD", "AUTO", "GUIDED", "LOITER", "RTL", "LAND", "POSHOLD", "BRAKE", "SMART_RTL"):
-        assert dialect.COPTER_MODES[name] == getattr(apm, f"COPTER_MODE_{name}"), name
+        assert mavlink.COPTER_MODES[name] == getattr(apm, f"COPTER_MODE_{name}"), name
     # and against mavutil's own ArduCopter name table (what MAVProxy shows)
     for name, num in mavutil.mode_mapping_acm.items():
-        if name in dialect.COPTER_MODES:
-            assert dialect.COPTER_MODES[name] == num, name
+        if name in mavlink.COPTER_MODES:
+            assert mavlink.COPTER_MODES[name] == num, name
     assert (
-        dialect.COPTER_MODES["GUIDED"],
-        dialect.COPTER_MODES["LOITER"],
-        dialect.COPTER_MODES["RTL"],
-        dialect.COPTER_MODES["LAND"],
+        mavlink.COPTER_MODES["GUIDED"],
+        mavlink.COPTER_MODES["LOITER"],
+        mavlink.COPTER_MODES["RTL"],
+        mavlink.COPTER_MODES["LAND"],
     ) == (4, 5, 6, 9)
 
 
@@ -44,17 +47,17 @@ def test_arducopter_mode_numbers_match_pymavlink():
     ],
 )
 def test_px4_custom_mode_decoded_by_pymavlink(main, sub, want):
-    cm = dialect.px4_custom_mode(main, sub)
+    cm = px4.custom_mode(main, sub)
     # mavutil.interpret_px4_mode is pymavlink's independent decoder of PX4's main<<16 | sub<<24 encoding
     assert mavutil.interpret_px4_mode(mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, cm) == want
-    assert dialect.px4_mode_name(cm) == (f"AUTO.{sub}" if sub else main)
+    assert px4.mode_name(cm) == (f"AUTO.{sub}" if sub else main)
 
 
 def test_px4_constants_match_mavutil():
-    assert dialect.PX4_MAIN["AUTO"] == mavutil.PX4_CUSTOM_MAIN_MODE_AUTO == 4
-    assert dialect.PX4_MAIN["POSCTL"] == mavutil.PX4_CUSTOM_MAIN_MODE_POSCTL
+    assert mavlink.PX4_MAIN["AUTO"] == mavutil.PX4_CUSTOM_MAIN_MODE_AUTO == 4
+    assert mavlink.PX4_MAIN["POSCTL"] == mavutil.PX4_CUSTOM_MAIN_MODE_POSCTL
     for sub in ("READY", "TAKEOFF", "LOITER", "MISSION", "RTL", "LAND"):
-        assert dialect.PX4_AUTO_SUB[sub] == getattr(mavutil, f"PX4_CUSTOM_SUB_MODE_AUTO_{sub}"), sub
+        assert mavlink.PX4_AUTO_SUB[sub] == getattr(mavutil, f"PX4_CUSTOM_SUB_MODE_AUTO_{sub}"), sub
 
 
 def test_hold_on_ardupilot_is_guided_set_mode():
@@ -107,10 +110,38 @@ def test_safety_parameter_names_and_values():
     # the simulator uses PX4's names and meanings: its GF_ACTION default must decode to "hold"
     from sitl.params import DEFAULTS
 
-    assert DEFAULTS["GF_ACTION"][0] == dialect.PARAMS["px4"].fence_action_values["hold"]
+    assert DEFAULTS["GF_ACTION"][0] == dialect.get("px4").params.fence_action_values["hold"]
 
 
 def test_mode_names_round_trip():
     assert dialect.mode_name("ardupilot", 4) == "GUIDED" and dialect.mode_name("ardupilot", 99).startswith("UNKNOWN")
-    assert dialect.mode_name("px4", dialect.px4_custom_mode("AUTO", "RTL")) == "AUTO.RTL"
+    assert dialect.mode_name("px4", px4.custom_mode("AUTO", "RTL")) == "AUTO.RTL"
     assert not math.isnan(dialect.set_mode_command("px4", "AUTO.LOITER").params[2])
+
+
+def test_dialect_registry_finds_every_module_and_nothing_else():
+    # one module per flight stack, found by discovery: the fleet file's names are exactly those modules
+    import pkgutil
+
+    import gcs.fly.dialects as package
+
+    modules = {m.name for m in pkgutil.iter_modules(package.__path__)}
+    assert set(dialect.names()) == modules == {"px4", "ardupilot"}
+    assert dialect.for_heartbeat("ardupilot") == "ardupilot" and dialect.for_heartbeat("generic") == "px4"
+    with pytest.raises(ValueError, match="unknown autopilot 'inav'; expected ardupilot or px4"):
+        dialect.get("inav")
+
+
+def test_fleet_file_autopilot_is_checked_against_the_registry(tmp_path):
+    from gcs.config import load_fleet
+    from gcs.errors import InputError
+
+    src = (Path(__file__).parent.parent / "fleet_configs" / "sim-3.yaml").read_text()
+    bad = tmp_path / "f.yaml"
+    bad.write_text(src.replace("    system_id: 1\n", "    system_id: 1\n    autopilot: inav\n", 1))
+    with pytest.raises(InputError, match="autopilot") as e:
+        load_fleet(bad)
+    assert "\n" not in str(e.value) and "inav" in str(e.value)
+    ok = tmp_path / "g.yaml"
+    ok.write_text(src.replace("    system_id: 1\n", "    system_id: 1\n    autopilot: ardupilot\n", 1))
+    assert load_fleet(ok).vehicles[0].autopilot == "ardupilot"

@@ -1,91 +1,46 @@
-"""Where PX4 and ArduPilot (ArduCopter) differ, as plain data and pure functions.
+"""What each flight stack gets: the :class:`Dialect` registry, the wire form of a command, and the commands all share.
 
 The vehicle layer talks MAVLink through MAVSDK to either flight stack, but it
 does not let MAVSDK's ``Action`` plugin choose modes (its ``hold`` sends ArduCopter
 BRAKE, observed with MAVSDK 4.1.0): every command ``gcs fly`` and ``gcs ops`` send
 is built here, as a :class:`MavCommand`, and sent by ``UavLink.send_command``.
-This module is the one place that says what each stack gets, so ``gcs ops``,
-``gcs fly``, ``docs/ops.md`` and the tests read the same table.
+Each flight stack is one module of :mod:`gcs.fly.dialects` that declares a
+``DIALECT`` (its modes, its takeoff, its safety-parameter names); this module
+finds them, and its functions (``action_command(autopilot, action)``, ...) are
+what ``gcs ops``, ``gcs fly``, the fleet file's ``autopilot`` field and the tests
+use. Adding a flight stack is one new module there plus its test.
 
-Sources (checked, not guessed; see ``docs/ops.md`` for the list):
-
-* PX4 custom mode: ``custom_mode = main << 16 | sub << 24`` with main AUTO=4,
-  POSCTL=3 and AUTO sub-modes READY=1, TAKEOFF=2, LOITER=3, MISSION=4, RTL=5,
-  LAND=6 (PX4 ``px4_custom_mode.h``; the same numbers in pymavlink's
-  ``mavutil.PX4_CUSTOM_*`` and in MAVSDK ``SystemImpl::make_command_px4_mode``).
-* ArduCopter mode numbers (``ArduCopter/mode.h``, pymavlink ``COPTER_MODE_*``):
-  STABILIZE 0, ALT_HOLD 2, AUTO 3, GUIDED 4, LOITER 5, RTL 6, LAND 9, POSHOLD 16,
-  BRAKE 17, SMART_RTL 21. On ArduPilot ``custom_mode`` is the mode number itself.
-* ArduCopter DO_REPOSITION (``GCS_MAVLINK_Copter::handle_command_int_do_reposition``):
-  DENIED unless already in a guided mode or param2 has
-  MAV_DO_REPOSITION_FLAGS_CHANGE_MODE (1); then sets the GUIDED destination
-  and switches to GUIDED. :mod:`gcs.fly.vehicle` always sets the flag.
-* Fence action ``FENCE_ACTION`` (``AC_Fence.cpp``, Copter): 0 report only,
-  1 RTL or land, 2 always land, 3 SmartRTL or RTL or land, 4 brake or land,
-  5 SmartRTL or land. PX4 ``GF_ACTION`` (``geofence_params.c``): 0 none,
-  1 warning, 2 hold, 3 return, 4 terminate, 5 land.
-* Low battery: ArduPilot ``BATT_FS_LOW_ACT`` (wiki ``failsafe-battery``): 0 none,
-  1 land, 2 RTL (3.. SmartRTL variants); thresholds ``BATT_LOW_VOLT`` /
-  ``BATT_LOW_MAH``, critical ``BATT_FS_CRT_ACT`` / ``BATT_CRT_VOLT`` /
-  ``BATT_CRT_MAH``. PX4 ``COM_LOW_BAT_ACT``: 0 warning, 2 land at critical,
-  3 return at critical and land at emergency; thresholds ``BAT_LOW_THR``,
-  ``BAT_CRIT_THR``, ``BAT_EMERGEN_THR`` (fractions).
+Each dialect module cites the flight-stack sources its numbers come from (checked, not
+guessed; ``docs/ops.md`` lists them).
 """
 
 from __future__ import annotations
 
+import importlib
 import math
+import pkgutil
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 from ..mavlink import (
-    COPTER_MODES,
     FORCE_DISARM_MAGIC,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_REPOSITION,
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_NAV_LAND,
-    MAV_CMD_NAV_TAKEOFF,
     MAV_DO_REPOSITION_FLAGS_CHANGE_MODE,
     MAV_FRAME_GLOBAL_INT,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     MAV_RESULT_NAMES,
-    PX4_AUTO_SUB,
-    PX4_MAIN,
     result_name,
 )
 
-__all__ = ["COPTER_MODES", "MAV_RESULT_NAMES", "PX4_AUTO_SUB", "PX4_MAIN", "MavCommand", "result_name"]
+__all__ = ["MAV_RESULT_NAMES", "Dialect", "MavCommand", "ParamNames", "result_name"]
 
-
-def px4_custom_mode(main: str, sub: str | None = None) -> int:
-    """HEARTBEAT ``custom_mode`` of a PX4 mode, e.g. ``px4_custom_mode("AUTO", "LOITER")``."""
-    m = PX4_MAIN[main]
-    s = PX4_AUTO_SUB[sub] if sub is not None else 0
-    return (m << 16) | (s << 24)
-
-
-def px4_mode_name(custom_mode: int) -> str:
-    """``AUTO.LOITER``-style name of a PX4 ``custom_mode`` (``UNKNOWN(n)`` if not in the table)."""
-    main = (custom_mode >> 16) & 0xFF
-    sub = (custom_mode >> 24) & 0xFF
-    mains = {v: k for k, v in PX4_MAIN.items()}
-    subs = {v: k for k, v in PX4_AUTO_SUB.items()}
-    if main not in mains:
-        return f"UNKNOWN({custom_mode})"
-    if mains[main] == "AUTO":
-        return f"AUTO.{subs.get(sub, f'SUB{sub}')}"
-    return mains[main]
-
-
-def copter_mode_name(custom_mode: int) -> str:
-    names = {v: k for k, v in COPTER_MODES.items()}
-    return names.get(int(custom_mode), f"UNKNOWN({custom_mode})")
-
-
-def mode_name(autopilot: str, custom_mode: int) -> str:
-    """The flight-stack's own name for a HEARTBEAT ``custom_mode``."""
-    return copter_mode_name(custom_mode) if autopilot == "ardupilot" else px4_mode_name(custom_mode)
+NAN = math.nan
+ACTIONS = ("hold", "rtl", "land", "takeoff", "goto")
 
 
 @dataclass(frozen=True)
@@ -119,50 +74,135 @@ class MavCommand:
         }
 
 
+@dataclass(frozen=True)
+class ParamNames:
+    """Names (and the value meaning an action) of the autopilot's own safety parameters."""
+
+    fence_action: str
+    fence_action_values: dict[str, int]
+    fence_enable: str | None
+    fence_alt_max: str
+    battery_action: str
+    battery_action_values: dict[str, int]
+    battery_low: tuple[str, ...]
+    battery_critical: tuple[str, ...]
+    takeoff_alt: str | None  # None: given per command (ArduCopter NAV_TAKEOFF param7)
+    rtl_alt: str
+
+
+@dataclass(frozen=True)
+class Dialect:
+    """One flight stack, as plain data and pure functions.
+
+    ``autopilot`` is the name MAVSDK gives the HEARTBEAT's autopilot field
+    (``System.autopilot_type().name.lower()``: ``px4``, ``ardupilot``, ``generic``);
+    ``action_modes`` maps every action of :data:`ACTIONS` to the mode it ends in;
+    ``set_mode(mode)`` builds the DO_SET_MODE for one of those mode names,
+    ``mode_name(custom_mode)`` reads a HEARTBEAT's ``custom_mode`` back, and
+    ``takeoff(rel_alt_m, home_amsl_m)`` is the command sequence after arming.
+    """
+
+    name: str
+    autopilot: str
+    summary: str
+    action_modes: Mapping[str, str]
+    set_mode: Callable[[str], MavCommand]
+    mode_name: Callable[[int], str]
+    takeoff: Callable[[float, float], list[MavCommand]]
+    params: ParamNames
+
+    def __post_init__(self) -> None:
+        missing = [a for a in ACTIONS if a not in self.action_modes]
+        if missing:
+            raise ValueError(f"dialect {self.name}: no mode for {', '.join(missing)}")
+
+
+@lru_cache(maxsize=1)
+def dialects() -> dict[str, Dialect]:
+    """Every ``DIALECT`` declared by a module of :mod:`gcs.fly.dialects`, by name (found on first use)."""
+    from . import dialects as package
+
+    found: dict[str, Dialect] = {}
+    for info in sorted(pkgutil.iter_modules(package.__path__), key=lambda m: m.name):
+        d = getattr(importlib.import_module(f"{package.__name__}.{info.name}"), "DIALECT", None)
+        if isinstance(d, Dialect):
+            if d.name in found:
+                raise RuntimeError(f"dialect {d.name!r} is declared twice (gcs.fly.dialects.{info.name})")
+            found[d.name] = d
+    return found
+
+
+def names() -> list[str]:
+    """The flight stacks the fleet file's ``autopilot`` may name (besides ``auto``)."""
+    return list(dialects())
+
+
+def get(autopilot: str) -> Dialect:
+    """The dialect called ``autopilot``; ValueError naming the known ones otherwise."""
+    d = dialects().get(autopilot)
+    if d is None:
+        raise ValueError(f"unknown autopilot {autopilot!r}; expected {' or '.join(names())}")
+    return d
+
+
+def for_heartbeat(mavsdk_autopilot: str, default: str = "px4") -> str:
+    """The dialect to command a vehicle whose heartbeat MAVSDK reads as ``mavsdk_autopilot`` (``default`` if none)."""
+    return next((d.name for d in dialects().values() if d.autopilot == mavsdk_autopilot), default)
+
+
+# ---------------------------------------------------------------------------- per-stack commands
 def set_mode_command(autopilot: str, mode: str) -> MavCommand:
     """MAV_CMD_DO_SET_MODE for a named mode: PX4 ``AUTO.LOITER`` / ``POSCTL``, ArduCopter ``GUIDED``."""
-    base = float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
-    if autopilot == "ardupilot":
-        return MavCommand(
-            MAV_CMD_DO_SET_MODE,
-            (base, float(COPTER_MODES[mode]), 0.0, 0.0, 0.0, 0.0, 0.0),
-            note=f"ArduCopter mode {mode}",
-        )
-    main, _, sub = mode.partition(".")
-    return MavCommand(
-        MAV_CMD_DO_SET_MODE,
-        (base, float(PX4_MAIN[main]), float(PX4_AUTO_SUB[sub]) if sub else 0.0, 0.0, 0.0, 0.0, 0.0),
-        note=f"PX4 mode {mode}",
-    )
+    return get(autopilot).set_mode(mode)
 
 
-#: What each action becomes on each stack: the mode the vehicle ends up in, and how we get it there.
-ACTION_MODES: dict[str, dict[str, str]] = {
-    "px4": {
-        "hold": "AUTO.LOITER",
-        "rtl": "AUTO.RTL",
-        "land": "AUTO.LAND",
-        "takeoff": "AUTO.TAKEOFF",
-        "goto": "AUTO.LOITER",
-    },
-    # ArduCopter: hold is GUIDED at the current position (entering GUIDED brakes to the stopping point and
-    # holds there without any RC input). MAVSDK 4.1.0's Action.hold sends BRAKE (17) instead, which ends in a
-    # mode no reposition can leave without a mode change; GUIDED takes the next DO_REPOSITION as it is.
-    "ardupilot": {"hold": "GUIDED", "rtl": "RTL", "land": "LAND", "takeoff": "GUIDED", "goto": "GUIDED"},
-}
-
-
-NAN = math.nan
+def mode_name(autopilot: str, custom_mode: int) -> str:
+    """The flight-stack's own name for a HEARTBEAT ``custom_mode``."""
+    return get(autopilot).mode_name(custom_mode)
 
 
 def action_command(autopilot: str, action: str) -> MavCommand:
     """The one command that carries out hold / rtl / land on this stack (``gcs fly`` and ``gcs ops`` alike)."""
     if action == "land":
-        # Both stacks take NAV_LAND (ArduCopter switches to LAND; PX4 to AUTO.LAND). NaN = keep / current.
+        # Every stack takes NAV_LAND (ArduCopter switches to LAND; PX4 to AUTO.LAND). NaN = keep / current.
         return MavCommand(MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, NAN, NAN, NAN, NAN), note="NAV_LAND")
     if action in ("rtl", "hold"):
-        return set_mode_command(_stack(autopilot), ACTION_MODES[_stack(autopilot)][action])
+        d = get(autopilot)
+        return d.set_mode(d.action_modes[action])
     raise ValueError(f"unknown action {action!r}; expected hold, rtl or land")
+
+
+def takeoff_sequence(autopilot: str, rel_alt_m: float, home_amsl_m: float) -> list[MavCommand]:
+    """Commands of a takeoff after arming, to ``rel_alt_m`` above a home at ``home_amsl_m``."""
+    if not rel_alt_m > 0:
+        raise ValueError(f"takeoff altitude must be positive, got {rel_alt_m}")
+    return get(autopilot).takeoff(float(rel_alt_m), float(home_amsl_m))
+
+
+def fence_action_param(autopilot: str, action: str) -> tuple[str, int]:
+    """(parameter, value) that makes the autopilot's own fence breach action match the fleet's ``geofence.action``."""
+    p = get(autopilot).params
+    if action not in p.fence_action_values:
+        raise ValueError(f"{autopilot}: no fence action {action!r}; choose from {', '.join(p.fence_action_values)}")
+    return p.fence_action, p.fence_action_values[action]
+
+
+def battery_action_param(autopilot: str, action: str) -> tuple[str, int]:
+    """(parameter, value) of the autopilot's low-battery action for ``rtl`` or ``land``."""
+    p = get(autopilot).params
+    if action not in p.battery_action_values:
+        raise ValueError(
+            f"{autopilot}: no low-battery action {action!r}; choose from {', '.join(p.battery_action_values)}"
+        )
+    return p.battery_action, p.battery_action_values[action]
+
+
+# ---------------------------------------------------------------------------- commands every stack shares
+def custom_mode_command(main: float, sub: float = 0.0, note: str = "") -> MavCommand:
+    """DO_SET_MODE with the custom-mode flag and the stack's own mode numbers in param2 (and param3)."""
+    return MavCommand(
+        MAV_CMD_DO_SET_MODE, (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), main, sub, 0.0, 0.0, 0.0, 0.0), note=note
+    )
 
 
 def arm_command(arm: bool = True, force: bool = False) -> MavCommand:
@@ -172,33 +212,6 @@ def arm_command(arm: bool = True, force: bool = False) -> MavCommand:
         (1.0 if arm else 0.0, float(FORCE_DISARM_MAGIC) if force else 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
         note="arm" if arm else "disarm",
     )
-
-
-def takeoff_sequence(autopilot: str, rel_alt_m: float, home_amsl_m: float) -> list[MavCommand]:
-    """Commands of a takeoff after arming: ArduCopter needs GUIDED and an explicit altitude, PX4 neither.
-
-    PX4 NAV_TAKEOFF param7 is AMSL (NaN would mean ``MIS_TAKEOFF_ALT`` above home;
-    we always give the fleet altitude); ArduCopter NAV_TAKEOFF param7 is the
-    altitude *above home* and is refused outside GUIDED (and with 0).
-    """
-    if not rel_alt_m > 0:
-        raise ValueError(f"takeoff altitude must be positive, got {rel_alt_m}")
-    if _stack(autopilot) == "ardupilot":
-        return [
-            set_mode_command("ardupilot", ACTION_MODES["ardupilot"]["takeoff"]),
-            MavCommand(
-                MAV_CMD_NAV_TAKEOFF,
-                (0.0, 0.0, 0.0, NAN, 0.0, 0.0, float(rel_alt_m)),
-                note="NAV_TAKEOFF, param7 above home",
-            ),
-        ]
-    return [
-        MavCommand(
-            MAV_CMD_NAV_TAKEOFF,
-            (0.0, 0.0, 0.0, NAN, NAN, NAN, float(home_amsl_m + rel_alt_m)),
-            note="NAV_TAKEOFF, param7 AMSL",
-        )
-    ]
 
 
 def reposition_command(lat_deg: float, lon_deg: float, alt_amsl_m: float, speed_m_s: float = -1.0) -> MavCommand:
@@ -221,73 +234,3 @@ def reposition_command(lat_deg: float, lon_deg: float, alt_amsl_m: float, speed_
         frame=MAV_FRAME_GLOBAL_INT,
         note="COMMAND_INT frame GLOBAL_INT, lat/lon 1e7, alt AMSL",
     )
-
-
-# ---------------------------------------------------------------------------- parameters
-@dataclass(frozen=True)
-class ParamNames:
-    """Names (and the value meaning an action) of the autopilot's own safety parameters."""
-
-    fence_action: str
-    fence_action_values: dict[str, int]
-    fence_enable: str | None
-    fence_alt_max: str
-    battery_action: str
-    battery_action_values: dict[str, int]
-    battery_low: tuple[str, ...]
-    battery_critical: tuple[str, ...]
-    takeoff_alt: str | None  # None: given per command (ArduCopter NAV_TAKEOFF param7)
-    rtl_alt: str
-
-
-PARAMS: dict[str, ParamNames] = {
-    "px4": ParamNames(
-        fence_action="GF_ACTION",
-        fence_action_values={"none": 0, "warning": 1, "hold": 2, "rtl": 3, "terminate": 4, "land": 5},
-        fence_enable=None,  # PX4: a fence is active as soon as one is uploaded
-        fence_alt_max="GF_MAX_VER_DIST",
-        battery_action="COM_LOW_BAT_ACT",
-        battery_action_values={"warning": 0, "land": 2, "rtl": 3},
-        battery_low=("BAT_LOW_THR",),
-        battery_critical=("BAT_CRIT_THR", "BAT_EMERGEN_THR"),
-        takeoff_alt="MIS_TAKEOFF_ALT",
-        rtl_alt="RTL_RETURN_ALT",
-    ),
-    "ardupilot": ParamNames(
-        fence_action="FENCE_ACTION",
-        fence_action_values={"none": 0, "rtl": 1, "land": 2, "smartrtl": 3, "hold": 4, "smartrtl_or_land": 5},
-        fence_enable="FENCE_ENABLE",  # plus FENCE_TYPE bit 2 (inclusion/exclusion polygons) for an uploaded polygon
-        fence_alt_max="FENCE_ALT_MAX",
-        battery_action="BATT_FS_LOW_ACT",
-        battery_action_values={"none": 0, "land": 1, "rtl": 2},
-        battery_low=("BATT_LOW_VOLT", "BATT_LOW_MAH"),
-        battery_critical=("BATT_CRT_VOLT", "BATT_CRT_MAH", "BATT_FS_CRT_ACT"),
-        takeoff_alt=None,
-        rtl_alt="RTL_ALT",
-    ),
-}
-
-
-def fence_action_param(autopilot: str, action: str) -> tuple[str, int]:
-    """(parameter, value) that makes the autopilot's own fence breach action match the fleet's ``geofence.action``.
-
-    ArduCopter has no plain "hold" on breach: 4 is "brake or land".
-    """
-    p = PARAMS[_stack(autopilot)]
-    return p.fence_action, p.fence_action_values[action]
-
-
-def battery_action_param(autopilot: str, action: str) -> tuple[str, int]:
-    """(parameter, value) of the autopilot's low-battery action for ``rtl`` or ``land``."""
-    p = PARAMS[_stack(autopilot)]
-    if action not in p.battery_action_values:
-        raise ValueError(
-            f"{autopilot}: no low-battery action {action!r}; choose from {', '.join(p.battery_action_values)}"
-        )
-    return p.battery_action, p.battery_action_values[action]
-
-
-def _stack(autopilot: str) -> str:
-    if autopilot not in PARAMS:
-        raise ValueError(f"unknown autopilot {autopilot!r}; expected px4 or ardupilot")
-    return autopilot

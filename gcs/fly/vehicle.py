@@ -269,8 +269,8 @@ class UavLink:
 
     @property
     def stack(self) -> str:
-        """The dialect the commands are chosen for: ``ardupilot``, else PX4 (also for an unknown autopilot)."""
-        return "ardupilot" if self.autopilot == "ardupilot" else "px4"
+        """The dialect the commands are chosen for: the fleet file's, else the heartbeat's (PX4 for an unknown one)."""
+        return self.cfg.autopilot if self.cfg.autopilot != "auto" else dialect.for_heartbeat(self.autopilot)
 
     # ------------------------------------------------------------------ connect
     async def connect(self, timeout_s: float | None = None) -> None:
@@ -288,7 +288,7 @@ class UavLink:
         except WedgedError as err:
             raise VehicleError(f"{self.id}: {err}") from None
         self.autopilot = system.autopilot_type().name.lower()
-        if self.cfg.autopilot != "auto" and self.autopilot != self.cfg.autopilot:
+        if self.cfg.autopilot != "auto" and self.autopilot != dialect.get(self.cfg.autopilot).autopilot:
             raise VehicleError(
                 f"{self.id}: heartbeat says autopilot {self.autopilot}, fleet file says {self.cfg.autopilot}"
             )
