@@ -319,14 +319,16 @@ def max_coverage_disk_over_time(
     capacity: int,
     method: str = "exact",
     seed: int = 0,
+    max_pairs: int = 200_000,
 ) -> tuple[NDArray[np.float64], float]:
     """One static disk for UEs that move during the period: centre and its weighted mean capped count.
 
     The objective is ``sum_s w_s min(capacity, #{i : |x_is - c| <= r})``: at every sample of the period the
     UAV-BS serves at most ``capacity`` users at once. Candidates, each scored exactly on that objective:
 
-    * the disk holding the most trajectory samples of all UEs pooled (the exact sweep, no cap): the
-      optimum whenever the capacity does not bind at any sample;
+    * the disk holding the most trajectory samples of all UEs pooled (the exact sweep, no cap, when the
+      pooled samples have at most ``max_pairs`` close pairs; else the approximate one): the optimum
+      whenever the capacity does not bind at any sample;
     * each sample's own best disk (exact, capacity-capped): optimal if the crowd stood still then;
     * the centroid of the time-averaged positions;
 
@@ -339,17 +341,22 @@ def max_coverage_disk_over_time(
     mean_xy = (traj * w[None, :, None]).sum(axis=1)
     cands = [mean_xy.mean(axis=0)]
     if method != "centroid":
-        pooled = traj.reshape(-1, 2)
-        disk = max_coverage_disk_approx if method == "approx" else max_coverage_disk_exact
-        if method == "exact" and close_pair_count(pooled, radius_m) > 2_000_000:
-            disk = max_coverage_disk_approx
-        cands.append(disk(pooled, radius_m)[0])
         for s in range(S):  # one per sample time, not per UE
-            pts = traj[:, s]
-            if disk is max_coverage_disk_exact:
-                cands.append(max_coverage_disk_exact(pts, radius_m, capacity)[0])
+            if method == "exact":
+                cands.append(max_coverage_disk_exact(traj[:, s], radius_m, capacity)[0])
             else:
-                cands.append(max_coverage_disk_approx(pts, radius_m, seed=seed)[0])
+                cands.append(max_coverage_disk_approx(traj[:, s], radius_m, seed=seed)[0])
+        pooled = traj.reshape(-1, 2)
+        cands.append(max_coverage_disk_approx(pooled, radius_m, max_candidates=500, seed=seed)[0])
+        score = served_over_time(traj, np.vstack(cands), radius_m, capacity, w)
+        # capacity certificate: a disk full at every sample cannot be beaten; else the pooled exact sweep,
+        # within a pair budget (a dense cluster's pooled samples would cost seconds: its candidates suffice)
+        if (
+            method == "exact"
+            and score.max() < min(capacity, n) - 1e-9
+            and close_pair_count(pooled, radius_m) <= max_pairs
+        ):
+            cands.append(max_coverage_disk_exact(pooled, radius_m)[0])
     C = np.vstack(cands)
     score = served_over_time(traj, C, radius_m, capacity, w)
     best = int(np.argmax(score))
