@@ -59,8 +59,9 @@ def test_mixed_fleet_right_vehicle_right_reposition_and_shared_link_isolation(tm
     cmds = [x for x in c.of("command") if x["cmd"] == "reposition" and x["ok"]]
     by_sid = {v.system_id: v.id for v in fleet.vehicles}
     for v in res.sim.vehicles:
-        got = [(round(r.params[4] * 1e-7, 6), round(r.params[5] * 1e-7, 6)) for r in v.commands if r.command == 192]
-        sent = [(round(x["lat"], 6), round(x["lon"], 6)) for x in cmds if x["uav"] == by_sid[v.system_id]]
+        # compared on the wire's integers (degE7): rounding both sides to 6 decimals differs at a ...5 digit
+        got = [(int(r.params[4]), int(r.params[5])) for r in v.commands if r.command == 192]
+        sent = [(round(x["lat"] * 1e7), round(x["lon"] * 1e7)) for x in cmds if x["uav"] == by_sid[v.system_id]]
         assert got == sent and sent, (v.system_id, got, sent)
     assert len(cmds) >= 10
 
