@@ -76,7 +76,7 @@ SCHEMES: list[Scheme] = [
     Scheme("oracle-mid", "last", oracle="mid", help="upper bound: the true position at mid-period"),
     Scheme("oracle-whole", "last", oracle="whole", help="upper bound: 10 true positions per UE across the period"),
 ]
-DEFAULT_SCHEMES = "reactive,last,cv,kalman,esn,oracle-mid,oracle-whole"
+DEFAULT_SCHEMES = "reactive,last,cv,kalman,esn,cv-guarded,esn-guarded,oracle-mid,oracle-whole"
 HEADROOM_OF = "oracle-whole"
 
 
