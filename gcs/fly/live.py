@@ -47,6 +47,11 @@ class LiveFleet:
         self.links = open_links(fleet.vehicles, fleet, threads_per_link)  # vehicles on one URL share a link
         self.role = {v.id: Role.GROUNDED for v in fleet.vehicles}
         self.goal: dict[str, tuple[int, float, float]] = {}
+        # Vehicles an arm command went to, and whether prepare() ran to its end. A stop during preflight
+        # cancels it mid-step: telemetry may not show an arm that was just accepted, so the exit action
+        # goes to every vehicle we tried to arm, not only to those telemetry already calls armed.
+        self._arm_sent: set[str] = set()
+        self._prepared = False
 
     # -- preparation ---------------------------------------------------------
     async def _preflight_checks(self, link: UavLink, steps: dict[str, Any]) -> dict[str, Any] | None:
@@ -88,9 +93,11 @@ class LiveFleet:
         fleet = self.fleet
         alt = await link.set_takeoff_altitude(fleet.altitude_m)
         steps["takeoff_altitude"] = alt.to_dict()
+        self._arm_sent.add(link.id)
         arm = await link.arm()
         steps["arm"] = arm.to_dict()
         if not arm.ok:
+            self._arm_sent.discard(link.id)
             return _failed(steps, "arm", f"{link.id}: arm {arm.result} {arm.detail}")
         tko = await link.takeoff()
         steps["takeoff"] = tko.to_dict()
@@ -124,6 +131,7 @@ class LiveFleet:
                 r = {"ok": False, "failed": r.command, "note": f"{r.result} {r.detail}"}
             out[vid] = r
             self.role[vid] = Role.ACTIVE if r.get("ok") else Role.GROUNDED
+        self._prepared = True
         self.log.write("preflight", mode="live", vehicles=out)
         if not any(role is Role.ACTIVE for role in self.role.values()):
             raise InfeasibleError(
@@ -277,11 +285,15 @@ class LiveFleet:
 
         await asyncio.gather(*(one(m) for m in moves))
 
+    def _may_fly(self, link: UavLink) -> bool:
+        """Airborne or armed, as telemetry says, or (preflight cut short) an arm command went to it."""
+        return link.tel.in_air or link.tel.armed or (not self._prepared and link.id in self._arm_sent)
+
     async def exit(self, action: str) -> dict[str, Any]:
         airborne = [
             l
             for l in self.links.values()
-            if l.connected and not l.wedged and (l.tel.in_air or l.tel.armed) and self.role[l.id] is not Role.RETURNING
+            if l.connected and not l.wedged and self._may_fly(l) and self.role[l.id] is not Role.RETURNING
         ]
         res = await each(airborne, lambda l: l.exit_action(action), self.fleet.timeouts.command_s + 1.0, action)
         return {k: (v.to_dict() if isinstance(v, CommandResult) else v) for k, v in res.items()}

@@ -116,3 +116,49 @@ def test_sigint_mid_period(tmp_path):
     assert [json.loads(line)["period"] for line in out.splitlines()][:2] == sorted({r["period"] for r in c.of("plan")})[
         :2
     ]
+
+
+def test_sigint_during_preflight_stops_at_once(tmp_path):
+    """SIGINT while the vehicles take off: no plan, the exit action to every armed vehicle, a complete log.
+
+    Before issue 13's fix the controller awaited the whole preflight (up to 2 x connect_s + takeoff_s + 30 s)
+    before it looked at a stop request.
+    """
+    ports = free_udp_ports(3)
+    data = demo_fleet_dict(ports)
+    data["feed"]["speedup"] = 1.0
+    data["timeouts"].update({"takeoff_s": 60.0, "command_s": 2.0})
+    cfg = tmp_path / "fleet.yaml"
+    cfg.write_text(yaml.safe_dump(data))
+    log_path = tmp_path / "flight.jsonl"
+    with SitlThread(demo_fleet(ports), 1.0) as sitl:  # real time: the climb to 20 m takes several seconds
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "gcs.cli", "fly", "--fleet", str(cfg), "--log", str(log_path), "--duration", "300"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            deadline = time.monotonic() + 40
+            while time.monotonic() < deadline and not all(v.armed for v in sitl.sim.vehicles):
+                assert proc.poll() is None, proc.stderr.read()
+                time.sleep(0.05)
+            assert all(v.armed for v in sitl.sim.vehicles), "never armed"
+            t_sig = time.monotonic()
+            os.kill(proc.pid, signal.SIGINT)
+            _, err = proc.communicate(timeout=30)
+            stop_s = time.monotonic() - t_sig
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        time.sleep(0.3)
+        navs = {v.system_id: v.nav.name for v in sitl.sim.vehicles}
+    assert proc.returncode == 0, err
+    print(f"SIGINT during takeoff to process exit: {stop_s:.2f} s")
+    assert stop_s < 8.0  # the exit action's ACKs (command_s = 2) and teardown, not the rest of the preflight
+    assert navs == {1: "RTL", 2: "RTL", 3: "RTL"}  # taken out of the takeoff by the exit action
+    c = read_log(log_path)
+    assert c.complete and c.first("end")["reason"] == "SIGINT"
+    assert c.of("plan") == []
+    ex = c.first("exit")
+    assert set(ex["results"]) == {"uav1", "uav2", "uav3"} and all(r["ok"] for r in ex["results"].values())
