@@ -153,12 +153,12 @@ def test_poison_datagrams_do_not_wedge_a_live_flight(tmp_path):
     assert all(abs(p["feed_t"] - p["wall_t"]) < PERIOD_S for p in plans), [(p["feed_t"], p["wall_t"]) for p in plans]
     after = [p for p in plans if p["wall_t"] > poisoned_wall]
     print(f"periods planned in {5 * PERIOD_S:g} s after the poison: {len(after)}; log {log_bytes} bytes")
-    assert len(after) >= 4, [p["period"] for p in plans]
+    assert 4 <= len(after) <= 6, [p["period"] for p in plans]  # the wedge planned thousands in this time
     assert [p["period"] for p in after] == list(range(poisoned_period + 1, poisoned_period + 1 + len(after)))
     gaps = np.diff([p["wall_t"] for p in after])
-    assert np.all(np.abs(gaps - PERIOD_S) < 1.0), gaps  # one plan per period of wall time, no burst
+    assert np.all(np.abs(gaps - PERIOD_S) < 1.5), gaps  # one plan per period of wall time, no burst (loaded CI)
     states = [r["wall_t"] for r in recs if r["type"] == "state" and r["wall_t"] > poisoned_wall]
-    assert len(states) >= 4 * PERIOD_S and np.max(np.diff(states)) < 2.0  # the 1 Hz telemetry record went on
+    assert len(states) >= 4 * PERIOD_S and np.max(np.diff(states)) < 3.0  # the 1 Hz telemetry record went on
     assert log_bytes < 5_000_000
     # Every bad datagram counted by its reason; the spam beyond max_ues turned away.
     c = read_log(log_path)

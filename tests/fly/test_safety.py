@@ -106,4 +106,7 @@ def test_faults_fence_battery_link(tmp_path):
     later = [p for p in c.of("plan") if p["wall_t"] > t_back]
     assert during and all("uav2" not in p["available"] for p in during)
     assert later and all("uav2" in p["available"] for p in later)
-    assert not [x for x in c.of("command") if x["uav"] == "uav2" and t_lost < x["wall_t"] < t_back]
+    # nothing *sent* while it was lost: a record is written when the ACK (or its timeout) is in, so the
+    # send time is wall_t - latency (the link loss is injected just as a period's repositions go out)
+    sent = [x["wall_t"] - (x.get("latency_ms") or 0.0) / 1e3 for x in c.of("command") if x["uav"] == "uav2"]
+    assert not [t for t in sent if t_lost < t < t_back]
