@@ -61,7 +61,7 @@ def main(args: argparse.Namespace) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.add_signal_handler(sig, stop.set)
-        hub = Hub()
+        hub = Hub(report_path=args.log)
         for rec in contents.records:
             hub.publish(rec)
         async with serve(hub, opts, mode="replay", title=Path(args.log).name, announce=not args.json) as url:

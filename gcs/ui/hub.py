@@ -17,12 +17,15 @@ from __future__ import annotations
 
 import asyncio
 import json
+import multiprocessing
+import os
 import sys
 import threading
+from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
-from ..fly.log import LogContents, _clean
+from ..fly.log import LogContents, _clean, read_log
 from ..fly.report import build_report
 from .records import Frame, to_ui
 
@@ -67,11 +70,15 @@ class Hub:
         report: bool = True,
         report_only_watched: bool = False,
         defer_s: float = 0.0,
+        report_path: str | Path | None = None,
     ) -> None:
         self.queue_size = queue_size
         # live runs: start projecting a burst of records (a period boundary: ues, prediction, plan, commands)
         # this long after its first record, so the hub's work falls after the period's commands are out
         self.defer_s = defer_s
+        # the log on disk, when there is one: the report is then `gcs report` of the file, in a worker process
+        self.report_path = Path(report_path) if report_path is not None else None
+        self._pool: Any = None
         self.report_enabled = report
         # live runs: recompute the report only while a browser is connected (it costs a worker thread)
         self.report_only_watched = report_only_watched
@@ -146,6 +153,9 @@ class Hub:
         for t in self._tasks:
             t.cancel()
         await asyncio.gather(*self._tasks, return_exceptions=True)
+        if self._pool is not None:
+            self._pool.terminate()  # a report still running is of no use any more
+            self._pool = None
 
     def _project(self, batch: list[dict[str, Any]]) -> list[str]:
         out = []
@@ -170,7 +180,8 @@ class Hub:
                 continue
             heavy = any(r.get("type") in _HEAVY for r in batch)
             msgs = await asyncio.to_thread(self._project, batch) if heavy else self._project(batch)
-            self.raw.extend(batch)
+            if self.report_path is None:  # otherwise the report reads the file: no copy kept here
+                self.raw.extend(batch)
             self.backlog.extend(msgs)
             for sub in list(self._subs):
                 for m in msgs:
@@ -188,40 +199,46 @@ class Hub:
                 await self._watched.wait()
             await asyncio.sleep(4 * self.defer_s)  # after the period's commands and their first arrivals
             self._report_dirty.clear()
-            contents = LogContents(list(self.raw))
             try:
-                rep = await asyncio.to_thread(build_report, contents)
-            except InputError:
-                rep = None  # nothing to measure yet (no UE samples or no plan)
+                if self.report_path is not None:
+                    d = await asyncio.to_thread(
+                        self._worker().apply_async(report_of_file, (str(self.report_path),)).get
+                    )
+                else:
+                    d = await asyncio.to_thread(report_summary, LogContents(list(self.raw)))
             except Exception as err:  # a report bug must not take the flight's view down with it
                 self._warn(f"operator view: coverage report failed: {type(err).__name__}: {err}")
-                rep = None
-            if rep is None:
-                if not self._report_dirty.is_set():
-                    self._report_idle.set()
-                continue
-            d = rep.to_dict()
-            msg = _dumps(
-                _clean(
-                    {
-                        "type": "ui_report",
-                        "records": len(contents.records),
-                        "coverage_over_time": d["coverage_over_time"],
-                        "predictive": d["predictive"],
-                        "reactive": d["reactive"],
-                        "per_period": d["per_period"],
-                        "n_ues": d["n_ues"],
-                        "complete": d["complete"],
-                    }
-                )
-            )
-            self.report_msg = msg
-            for sub in list(self._subs):
-                sub.put(msg)
+                d = None
+            if d is not None:
+                self.report_msg = _dumps(d)
+                for sub in list(self._subs):
+                    sub.put(self.report_msg)
             if not self._report_dirty.is_set():
                 self._report_idle.set()
+
+    def _worker(self) -> Any:
+        """One spawned, niced process for the reports: the report's CPU stays out of the controller's GIL."""
+        if self._pool is None:
+            self._pool = multiprocessing.get_context("spawn").Pool(1, initializer=os.nice, initargs=(10,))
+        return self._pool
 
     def _warn(self, line: str) -> None:
         if not self._warned:
             print(line, file=sys.stderr, flush=True)
             self._warned = True
+
+
+def report_summary(contents: LogContents) -> dict[str, Any] | None:
+    """The ``ui_report`` message: the coverage series and means of :func:`build_report` (None: nothing yet)."""
+    try:
+        d = build_report(contents).to_dict()
+    except InputError:
+        return None  # no UE samples or no plan yet
+    keys = ("coverage_over_time", "predictive", "reactive", "per_period", "n_ues", "complete")
+    out: dict[str, Any] = _clean({"type": "ui_report", "records": len(contents.records), **{k: d[k] for k in keys}})
+    return out
+
+
+def report_of_file(path: str) -> dict[str, Any] | None:
+    """:func:`report_summary` of a log file (what the worker process runs)."""
+    return report_summary(read_log(path))

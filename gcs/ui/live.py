@@ -22,7 +22,7 @@ async def live_view(
     log: FlightLog, opts: UiOptions, title: str, *, hub: Hub | None = None, announce: bool = True
 ) -> AsyncIterator[str]:
     """While inside, every record ``log`` writes is also streamed to the page; yields the page's URL."""
-    hub = hub or Hub(report_only_watched=True, defer_s=LIVE_DEFER_S)
+    hub = hub or Hub(report_only_watched=True, defer_s=LIVE_DEFER_S, report_path=log.path)
     log.tap(hub.publish)
     async with serve(hub, opts, mode="live", title=title, announce=announce) as url:
         yield url
@@ -47,7 +47,7 @@ async def watched_by_browser(log: FlightLog) -> AsyncIterator[Hub]:
     """Serve ``log`` on a free loopback port with a headless chromium connected (benchmarks); yields the hub."""
     from .browser import headless_chromium
 
-    hub = Hub(report_only_watched=True, defer_s=LIVE_DEFER_S)
+    hub = Hub(report_only_watched=True, defer_s=LIVE_DEFER_S, report_path=log.path)
     async with live_view(log, UiOptions("127.0.0.1", 0), "bench", hub=hub, announce=False) as url:
         with headless_chromium(url):
             for _ in range(200):  # until the page has subscribed (at most ~20 s on a loaded machine)
