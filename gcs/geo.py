@@ -21,26 +21,29 @@ from pyproj import CRS, Geod, Transformer
 GEOD = Geod(ellps="WGS84")
 
 
+def _inverse(
+    lat1_deg: ArrayLike, lon1_deg: ArrayLike, lat2_deg: ArrayLike, lon2_deg: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(forward azimuth in degrees, geodesic distance in metres) from point 1 to point 2, broadcast."""
+    lat1, lon1, lat2, lon2 = np.broadcast_arrays(
+        *(np.asarray(a, dtype=float) for a in (lat1_deg, lon1_deg, lat2_deg, lon2_deg))
+    )
+    az, _, dist = GEOD.inv(lon1.ravel(), lat1.ravel(), lon2.ravel(), lat2.ravel())
+    return np.asarray(az, dtype=float).reshape(lat1.shape), np.asarray(dist, dtype=float).reshape(lat1.shape)
+
+
 def distance_m(
     lat1_deg: ArrayLike, lon1_deg: ArrayLike, lat2_deg: ArrayLike, lon2_deg: ArrayLike
 ) -> NDArray[np.float64]:
     """Geodesic distance in metres between points, broadcast over arrays."""
-    lat1, lon1, lat2, lon2 = np.broadcast_arrays(
-        *(np.asarray(a, dtype=float) for a in (lat1_deg, lon1_deg, lat2_deg, lon2_deg))
-    )
-    _, _, dist = GEOD.inv(lon1.ravel(), lat1.ravel(), lon2.ravel(), lat2.ravel())
-    return np.asarray(dist, dtype=float).reshape(lat1.shape)
+    return _inverse(lat1_deg, lon1_deg, lat2_deg, lon2_deg)[1]
 
 
 def azimuth_deg(
     lat1_deg: ArrayLike, lon1_deg: ArrayLike, lat2_deg: ArrayLike, lon2_deg: ArrayLike
 ) -> NDArray[np.float64]:
     """Forward azimuth (degrees clockwise from true north) from point 1 to point 2."""
-    lat1, lon1, lat2, lon2 = np.broadcast_arrays(
-        *(np.asarray(a, dtype=float) for a in (lat1_deg, lon1_deg, lat2_deg, lon2_deg))
-    )
-    az, _, _ = GEOD.inv(lon1.ravel(), lat1.ravel(), lon2.ravel(), lat2.ravel())
-    return np.asarray(az, dtype=float).reshape(lat1.shape)
+    return _inverse(lat1_deg, lon1_deg, lat2_deg, lon2_deg)[0]
 
 
 def destination(
