@@ -13,20 +13,32 @@ from __future__ import annotations
 
 import difflib
 import math
+import re
 from pathlib import Path
 from typing import Annotated, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from .errors import InputError, read_text
+from .errors import InputError
 from .fence import Fence, polygon_problem
+from .textio import MAX_CONFIG_BYTES, read_text
 
-Lat = Annotated[float, Field(ge=-90.0, le=90.0, allow_inf_nan=False)]
-Lon = Annotated[float, Field(ge=-180.0, le=180.0, allow_inf_nan=False)]
-Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
-NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
-Percent = Annotated[float, Field(ge=0.0, le=100.0, allow_inf_nan=False)]
+# Numbers are strict: a quoted "12" or a typo like 3_9.98 is an error, not a number pydantic guessed.
+# Every bound below is one a field run stays far inside; outside it a value "validates" but cannot run
+# (a 1e308 s period, a 1 us sampling interval that allocates hundreds of GiB, a 2**70 seed).
+Lat = Annotated[float, Field(strict=True, ge=-90.0, le=90.0, allow_inf_nan=False)]
+Lon = Annotated[float, Field(strict=True, ge=-180.0, le=180.0, allow_inf_nan=False)]
+Positive = Annotated[float, Field(strict=True, gt=0.0, le=1e9, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(strict=True, ge=0.0, le=1e9, allow_inf_nan=False)]
+Percent = Annotated[float, Field(strict=True, ge=0.0, le=100.0, allow_inf_nan=False)]
+Seed = Annotated[int, Field(strict=True, ge=0, le=2**32 - 1)]  # numpy/scikit-learn seeds are 32-bit
+Seconds = Annotated[float, Field(strict=True, gt=0.0, le=86_400.0, allow_inf_nan=False)]  # at most a day
+Interval = Annotated[float, Field(strict=True, ge=0.05, le=3600.0, allow_inf_nan=False)]  # a sampling step
+Timeout = Annotated[float, Field(strict=True, gt=0.0, le=3600.0, allow_inf_nan=False)]
+Speed = Annotated[float, Field(strict=True, gt=0.0, le=100.0, allow_inf_nan=False)]  # m/s
+MAX_SAMPLES = 10_000  # samples in one window (tau / lambda) or one history / horizon (history_s / step_s)
+MAX_FENCE_VERTICES = 10_000
 
 CONNECTION_SCHEMES = (
     "udpin://",
@@ -95,7 +107,7 @@ class Position(_Strict):
 
     lat: Lat
     lon: Lon
-    alt_amsl_m: Annotated[float, Field(ge=-500.0, le=9000.0, allow_inf_nan=False)] = 0.0
+    alt_amsl_m: Annotated[float, Field(strict=True, ge=-500.0, le=9000.0, allow_inf_nan=False)] = 0.0
 
 
 class Airframe(_Strict):
@@ -116,18 +128,18 @@ class Airframe(_Strict):
     induced_power_correction: NonNegative = 0.1  # k
     mean_hover_induced_velocity_m_s: Positive = 4.03  # v0
     profile_drag_coefficient: Positive = 0.012  # delta
-    battery_wh: Positive = 150.0
-    cruise_speed_m_s: Positive = 10.0
-    max_speed_m_s: Positive = 15.0
-    climb_rate_m_s: Positive = 3.0
-    descent_rate_m_s: Positive = 1.5
+    battery_wh: Annotated[float, Field(strict=True, gt=0.0, le=100_000.0, allow_inf_nan=False)] = 150.0
+    cruise_speed_m_s: Speed = 10.0
+    max_speed_m_s: Speed = 15.0
+    climb_rate_m_s: Speed = 3.0
+    descent_rate_m_s: Speed = 1.5
 
 
 class Vehicle(_Strict):
     """One UAV-BS: its name, MAVLink system id, MAVSDK connection URL and home."""
 
     id: Annotated[str, Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_.-]+$")]
-    system_id: Annotated[int, Field(ge=1, le=254)]
+    system_id: Annotated[int, Field(strict=True, ge=1, le=254)]
     connection: str
     home: Position
     airframe: str = "default"
@@ -152,7 +164,7 @@ class Vehicle(_Strict):
         return v
 
 
-Ring = list[tuple[Lat, Lon]]
+Ring = Annotated[list[tuple[Lat, Lon]], Field(max_length=MAX_FENCE_VERTICES)]
 
 
 class Geofence(_Strict):
@@ -160,8 +172,8 @@ class Geofence(_Strict):
 
     inclusion: Ring
     exclusions: list[Ring] = []
-    margin_m: NonNegative = 5.0
-    max_alt_m: Positive = 120.0
+    margin_m: Annotated[float, Field(strict=True, ge=0.0, le=1000.0, allow_inf_nan=False)] = 5.0
+    max_alt_m: Annotated[float, Field(strict=True, gt=0.0, le=10_000.0, allow_inf_nan=False)] = 120.0
     action: Literal["hold", "rtl", "land"] = "rtl"
 
     @field_validator("inclusion")
@@ -216,12 +228,21 @@ class Placement(_Strict):
     """
 
     environment: Literal["suburban", "urban", "dense_urban", "high_rise_urban"] = "urban"
-    carrier_hz: Positive = 2.0e9
-    max_path_loss_db: Positive = 100.0
-    coverage_radius_m: Positive | None = None
-    bandwidth_hz: Positive = 20.0e6
-    min_rate_hz: Positive = 0.2e6
-    seed: int = 0
+    carrier_hz: Annotated[float, Field(strict=True, ge=1e8, le=1e11, allow_inf_nan=False)] = 2.0e9
+    max_path_loss_db: Annotated[float, Field(strict=True, gt=0.0, le=250.0, allow_inf_nan=False)] = 100.0
+    coverage_radius_m: Annotated[float, Field(strict=True, gt=0.0, le=100_000.0, allow_inf_nan=False)] | None = None
+    bandwidth_hz: Annotated[float, Field(strict=True, gt=0.0, le=1e11, allow_inf_nan=False)] = 20.0e6
+    min_rate_hz: Annotated[float, Field(strict=True, gt=0.0, le=1e11, allow_inf_nan=False)] = 0.2e6
+    seed: Seed = 0
+
+    @model_validator(mode="after")
+    def _serves_someone(self) -> Placement:
+        if self.capacity_users < 1:
+            raise ValueError(
+                f"capacity: bandwidth_hz / min_rate_hz = {self.bandwidth_hz:g} / {self.min_rate_hz:g} "
+                "serves 0 users per UAV-BS; need bandwidth_hz >= min_rate_hz"
+            )
+        return self
 
     @property
     def capacity_users(self) -> int:
@@ -232,9 +253,9 @@ class Prediction(_Strict):
     """Which predictor the controller uses: a model file, or a named baseline."""
 
     model: str = "cv"  # "esn:PATH.npz", "cv", "last", ...
-    history_s: Positive = 900.0  # paper: 15 min of history ...
-    horizon_s: Positive = 300.0  # ... -> the next 5 min
-    step_s: Positive = 3.0  # at 3 s steps
+    history_s: Seconds = 900.0  # paper: 15 min of history ...
+    horizon_s: Seconds = 300.0  # ... -> the next 5 min
+    step_s: Interval = 3.0  # at 3 s steps
     # whole_period: place for each UE's predicted trajectory over the period (samples_per_period points);
     # midpoint: the paper's one predicted point per UE at T/2 (for the reproduction)
     planner: Literal["whole_period", "midpoint"] = "whole_period"
@@ -244,16 +265,24 @@ class Prediction(_Strict):
     guard: bool = True
     max_ue_speed_m_s: Positive = 60.0  # no forecast moves a UE faster than this (long-lead extrapolation bound)
 
+    @model_validator(mode="after")
+    def _steps_bounded(self) -> Prediction:
+        for name in ("history_s", "horizon_s"):
+            n = getattr(self, name) / self.step_s
+            if n > MAX_SAMPLES:
+                raise ValueError(f"{name}: {n:.0f} steps of step_s {self.step_s:g} s; at most {MAX_SAMPLES}")
+        return self
+
 
 class Feed(_Strict):
     """Where UE fixes come from."""
 
-    kind: Literal["synthetic", "csv", "geolife", "udp"] = "synthetic"
+    kind: str = "synthetic"  # a kind registered in gcs.feed.registry
     path: str | None = None  # csv file or GeoLife Data/ directory
     bind: str = "127.0.0.1:47800"  # udp: address to listen on
-    speedup: Positive = 1.0  # replay/synthetic time compression
-    ues: Annotated[int, Field(ge=1)] = 60  # synthetic crowd size
-    seed: int = 0
+    speedup: Annotated[float, Field(strict=True, gt=0.0, le=1e6, allow_inf_nan=False)] = 1.0  # time compression
+    ues: Annotated[int, Field(strict=True, ge=1, le=100_000)] = 60  # synthetic crowd size
+    seed: Seed = 0
     # A live feed's ``t`` is Unix time: a fix further than this from the wall clock is dropped (``clock_skew``),
     # so one bad datagram can neither jump decision time ahead nor anchor it in 1970.
     max_clock_skew_s: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 10.0
@@ -265,37 +294,43 @@ class Feed(_Strict):
     recentre: bool = True
 
     @model_validator(mode="after")
-    def _path_needed(self) -> Feed:
-        if self.kind in ("csv", "geolife") and not self.path:
-            raise ValueError(f"feed kind {self.kind!r} needs a path")
+    def _known_kind(self) -> Feed:
+        import gcs.feed  # noqa: F401 - importing the package registers every feed kind
+        from gcs.feed.registry import KINDS, usage
+
+        if self.kind not in KINDS:
+            raise ValueError(f"kind: unknown feed kind {self.kind!r}; expected one of {', '.join(KINDS)}")
+        if KINDS[self.kind].needs_arg and not self.path:
+            raise ValueError(f"feed kind {self.kind!r} needs a path ({usage()})")
         return self
 
 
 class Timeouts(_Strict):
     """Per-call limits: no vehicle call waits longer than these."""
 
-    connect_s: Positive = 30.0
-    command_s: Positive = 5.0
-    takeoff_s: Positive = 60.0
-    arrival_s: Positive = 300.0
-    link_lost_s: Positive = 3.0
+    connect_s: Timeout = 30.0
+    command_s: Timeout = 5.0
+    takeoff_s: Timeout = 60.0
+    arrival_s: Timeout = 300.0
+    link_lost_s: Timeout = 3.0
 
 
 class Fleet(_Strict):
     """A whole fleet file."""
 
-    name: str = "fleet"
-    altitude_m: Annotated[float, Field(gt=2.0, allow_inf_nan=False)]  # above home, same for every UAV-BS
-    period_s: Positive  # T
-    sample_interval_s: Positive  # lambda
-    sample_window_s: Positive  # tau
+    # The name goes into the default log file name (flight-<name>.jsonl): no path separators.
+    name: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")] = "fleet"
+    altitude_m: Annotated[float, Field(strict=True, gt=2.0, le=10_000.0, allow_inf_nan=False)]  # above home
+    period_s: Annotated[float, Field(strict=True, ge=1.0, le=86_400.0, allow_inf_nan=False)]  # T
+    sample_interval_s: Interval  # lambda
+    sample_window_s: Seconds  # tau
     vehicles: Annotated[list[Vehicle], Field(min_length=1)]
     airframes: dict[str, Airframe] = {"default": Airframe()}
     geofence: Geofence
     battery: Battery = Battery()
     placement: Placement = Placement()
     prediction: Prediction = Prediction()
-    feed: Feed = Feed()
+    feed: Feed = Field(default_factory=Feed)
     timeouts: Timeouts = Timeouts()
     exit_action: Literal["hold", "rtl", "land"] = "rtl"
 
@@ -330,9 +365,18 @@ class Fleet(_Strict):
             raise ValueError(
                 f"sample_interval_s ({self.sample_interval_s}) is longer than sample_window_s ({self.sample_window_s})"
             )
+        if self.sample_window_s / self.sample_interval_s > MAX_SAMPLES:
+            raise ValueError(
+                f"sample_window_s: {self.sample_window_s:g} s every {self.sample_interval_s:g} s is "
+                f"{self.sample_window_s / self.sample_interval_s:.0f} samples per UE; at most {MAX_SAMPLES}"
+            )
         if self.altitude_m > self.geofence.max_alt_m:
             raise ValueError(f"altitude_m {self.altitude_m} is above geofence.max_alt_m {self.geofence.max_alt_m}")
         fence = self.geofence.fence()
+        if fence.allowed_area_m2() <= 0.0:
+            raise ValueError(
+                f"geofence.margin_m: {self.geofence.margin_m:g} m leaves no room inside the inclusion polygon"
+            )
         for i, v in enumerate(self.vehicles):
             if not bool(fence.contains(v.home.lat, v.home.lon)):
                 raise ValueError(f"vehicles[{i}].home: ({v.home.lat}, {v.home.lon}) is outside the geofence")
@@ -348,7 +392,7 @@ class Fleet(_Strict):
         raise KeyError(vehicle_id)
 
 
-def _loc(loc: tuple) -> str:
+def _loc(loc: tuple[int | str, ...]) -> str:
     out = ""
     for part in loc:
         out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
@@ -389,12 +433,79 @@ def parse_fleet(data: object, source: str = "<fleet>") -> Fleet:
         raise InputError(format_validation_error(source, err)) from None
 
 
+MAX_YAML_DEPTH = 50  # a fleet file nests 4 deep; 20 000 deep would overflow the parser's recursion
+
+_NO_UNDERSCORE = {
+    # YAML 1.1 (PyYAML) reads 3_9.98 as 39.98 and 1_000 as 1000: a typo must not become a number.
+    "tag:yaml.org,2002:int": re.compile(
+        r"""^(?:[-+]?0b[01]+|[-+]?0[0-7]+|[-+]?(?:0|[1-9][0-9]*)|[-+]?0x[0-9a-fA-F]+)$""", re.X
+    ),
+    "tag:yaml.org,2002:float": re.compile(
+        r"""^(?:[-+]?(?:[0-9][0-9]*)?\.[0-9]*(?:[eE][-+]?[0-9]+)?|[-+]?[0-9][0-9]*(?:[eE][-+]?[0-9]+)
+        |\.[0-9]+(?:[eE][-+]?[0-9]+)?|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$""",
+        re.X,
+    ),
+}
+
+
+class StrictYamlLoader(yaml.SafeLoader):
+    """PyYAML's safe loader that refuses duplicate keys, deep nesting, aliases and numbers with underscores."""
+
+    yaml_implicit_resolvers = {
+        ch: [(tag, _NO_UNDERSCORE.get(tag, rx)) for tag, rx in resolvers]
+        for ch, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+    }
+
+    def __init__(self, stream: str) -> None:
+        super().__init__(stream)
+        self._depth = 0
+
+    def compose_node(self, parent: yaml.Node | None, index: int) -> yaml.Node | None:
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()  # type: ignore[no-untyped-call]
+            raise yaml.composer.ComposerError(
+                None, None, "anchors and aliases (*name) are not supported in a fleet file", event.start_mark
+            )
+        self._depth += 1
+        if self._depth > MAX_YAML_DEPTH:
+            raise yaml.composer.ComposerError(
+                None,
+                None,
+                f"nested more than {MAX_YAML_DEPTH} levels deep",
+                self.peek_event().start_mark,  # type: ignore[no-untyped-call]
+            )
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[object, object]:
+        seen: dict[object, int] = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r} (also line {seen[key] + 1})", key_node.start_mark
+                )
+            seen[key] = key_node.start_mark.line
+        return super().construct_mapping(node, deep)
+
+
+def load_yaml(text: str) -> object:
+    """Parse YAML with :class:`StrictYamlLoader`; errors are :class:`yaml.YAMLError` with a mark."""
+    loader = StrictYamlLoader(text)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
+
+
 def load_fleet(path: str | Path) -> Fleet:
     """Read and validate a fleet YAML file; any problem raises :class:`InputError` in one line."""
     path = Path(path)
-    text = read_text(path, "fleet file")
+    text = read_text(path, "fleet file", MAX_CONFIG_BYTES)
     try:
-        data = yaml.safe_load(text)
+        data = load_yaml(text)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f"line {mark.line + 1}: " if mark is not None else ""

@@ -8,8 +8,6 @@ a crash.
 
 from __future__ import annotations
 
-import os
-
 
 class InputError(Exception):
     """Bad user input: a config file, CSV, model file or argument that cannot be used."""
@@ -22,16 +20,3 @@ class InputError(Exception):
 
 class InfeasibleError(InputError):
     """A planning problem with no allowed solution (e.g. every pair excluded)."""
-
-
-def read_text(path: str | os.PathLike[str], what: str = "file", encoding: str = "utf-8") -> str:
-    """A text file's contents, or an :class:`InputError` naming the file ("no such fleet file", "cannot read: ...")."""
-    from pathlib import Path
-
-    p = Path(path)
-    try:
-        return p.read_text(encoding=encoding)
-    except FileNotFoundError:
-        raise InputError(f"{p}: no such {what}") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(f"{p}: cannot read: {err}") from None

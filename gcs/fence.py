@@ -86,6 +86,12 @@ class Fence:
         assert self.frame is not None
         return self.frame
 
+    def allowed_area_m2(self) -> float:
+        """Area left for targets once kept ``margin_m`` inside the boundary (0: the margin swallows the fence)."""
+        region = self._allowed
+        shrunk = region.buffer(-self.margin_m) if self.margin_m > 0 else region  # type: ignore[attr-defined]
+        return float(shrunk.area)
+
     def contains(self, lat_deg: ArrayLike, lon_deg: ArrayLike) -> NDArray[np.bool_]:
         """True where a point is allowed (boundary counts as inside)."""
         xy = self.local.points_xy(lat_deg, lon_deg)

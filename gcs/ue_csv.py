@@ -8,7 +8,6 @@ where N counts lines of the file (the header is row 1), as a spreadsheet does.
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,7 +15,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import InputError, read_text
+from .errors import InputError
+from .textio import csv_rows, read_text
 
 REQUIRED = ("id", "lat", "lon")
 LIMITS = {"lat": 90.0, "lon": 180.0}
@@ -33,11 +33,10 @@ class PointsCsv:
 def read_points_csv(path: str | Path) -> PointsCsv:
     """Read and validate an ``id,lat,lon`` file."""
     path = Path(path)
-    text = read_text(path, "file", encoding="utf-8-sig")
-    rows = list(csv.reader(text.splitlines()))
-    if not rows or all(not any(c.strip() for c in r) for r in rows):
+    rows = list(csv_rows(path, read_text(path, "file")))
+    if not rows or all(not any(c.strip() for c in r) for _, r in rows):
         raise InputError(f"{path}: empty file; expected a header row 'id,lat,lon' and data rows")
-    header = [c.strip().lower() for c in rows[0]]
+    header = [c.strip().lower() for c in rows[0][1]]
     for col in REQUIRED:
         if col not in header:
             raise InputError(
@@ -47,7 +46,7 @@ def read_points_csv(path: str | Path) -> PointsCsv:
     ids: list[str] = []
     seen: dict[str, int] = {}
     coords: list[tuple[float, float]] = []
-    for n, row in enumerate(rows[1:], start=2):
+    for n, row in rows[1:]:
         if not any(c.strip() for c in row):
             continue  # blank line
         if len(row) < len(header):

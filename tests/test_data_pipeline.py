@@ -9,7 +9,7 @@ import pytest
 
 from gcs.data.resample import Track, resample
 from gcs.data.synthetic import generate
-from gcs.data.trajcsv import read_csv, write_csv
+from gcs.data.trajcsv import read_fixes, write_csv
 from gcs.data.trajectory import Trajectories
 from gcs.data.windows import chronological_split, make_windows, split_users
 from gcs.errors import InputError
@@ -102,21 +102,24 @@ def test_csv_round_trip_and_bad_rows(tmp_path: Path) -> None:
     tr = generate(3, 60.0, seed=1)
     p = tmp_path / "ues.csv"
     write_csv(tr, p)
-    back, skipped = read_csv(p)
-    assert not skipped and back.ue_ids == tr.ue_ids
+    got = read_fixes(p)
+    back, skipped = got.traj, got.skipped
+    assert not skipped and got.reordered == 0 and back.ue_ids == tr.ue_ids
     assert np.allclose(back.lat_deg, tr.lat_deg, atol=1e-7) and np.allclose(back.t_s, tr.t_s)
     bad = tmp_path / "bad.csv"
     bad.write_text(
         "ue_id,t,lat,lon\na,0,39.9,116.3\na,x,39.9,116.3\n,1,39.9,116.3\na,2,91,116.3\na,3\na,0,39.9,116.3\na,4,39.9,116.4\n"
     )
-    got, skipped = read_csv(bad)
-    assert len(got) == 2 and skipped == {
-        "not_a_number": 1,
-        "missing_field": 2,
-        "bad_coordinate": 1,
+    res = read_fixes(bad)
+    # the live feed's reasons (gcs.feed.base.parse_fix): one set of names for every reader of fixes
+    assert len(res.traj) == 2 and res.skipped == {
+        "not_number": 1,
+        "bad_id": 1,
+        "missing_field": 1,
+        "lat_range": 1,
         "duplicate_time": 1,
     }
     hdr = tmp_path / "hdr.csv"
     hdr.write_text("id,time,x,y\n")
     with pytest.raises(InputError, match="line 1"):
-        read_csv(hdr)
+        read_fixes(hdr)

@@ -19,18 +19,21 @@ EPILOG = """examples:
   gcs report flight.jsonl
   gcs fly --fleet fleet_configs/sim-3.yaml --log flight.jsonl --ui      # operator view on http://127.0.0.1:8787/
 
---feed: synthetic (default: the fleet file's feed), csv:PATH (ue_id,t,lat,lon),
-geolife:DIR (GeoLife Data/ directory), udp[:HOST:PORT] (JSON fix per datagram).
+--feed KIND[:ARG] overrides the fleet file's feed; the kinds:
+{kinds}
 Ctrl-C / SIGTERM sends every airborne vehicle the fleet's exit_action and closes the log.
 """
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from gcs.feed import KINDS, usage
+
+    kinds = "\n".join(f"  {k.usage:<18} {k.help}" for k in KINDS.values())
     p = sub.add_parser(
         "fly",
         help="run the controller: predict, place, reposition every period",
         description="Keep a fleet of UAV-BSs over moving UEs (the paper's Algorithm 1), live or --dry-run.",
-        epilog=EPILOG,
+        epilog=EPILOG.format(kinds=kinds),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--fleet", required=True, help="fleet YAML file")
@@ -47,7 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--feed",
         default=None,
-        help="override the fleet file's feed: synthetic | csv:PATH | geolife:DIR | udp[:HOST:PORT]",
+        help=f"override the fleet file's feed: {usage()}",
     )
     p.add_argument(
         "--speedup",
@@ -146,8 +149,7 @@ def main(args: argparse.Namespace) -> int:
         fleet,
         feed_duration_s(fleet, args.periods, args.duration),
         kind=kind,
-        path=arg if kind in ("csv", "geolife") else None,
-        bind=arg if kind == "udp" else None,
+        arg=arg,
         speedup=speed,
     )
     log_path = args.log if args.log is not None else (None if args.dry_run else f"flight-{fleet.name}.jsonl")

@@ -44,9 +44,10 @@ def load_trajectories(spec: str, users: list[str] | None = None) -> Loaded:
         traj, summary = load_geolife(path, users=users)
         return Loaded(traj, summary.line())
     if path.is_file():
-        from gcs.data.trajcsv import read_csv
+        from gcs.data.trajcsv import read_fixes
 
-        traj, skipped = read_csv(path)
+        got = read_fixes(path)
+        traj, skipped = got.traj, got.skipped
         if users:
             traj = traj.select(users)
             if len(traj) == 0:

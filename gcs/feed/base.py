@@ -102,9 +102,10 @@ class DropCounter:
     _last_t: OrderedDict[str, float] = field(default_factory=OrderedDict, repr=False)  # least recently heard first
     _newest_t: float = field(default=-math.inf, repr=False)
 
-    def drop(self, reason: str) -> None:
-        self.received += 1
-        self.dropped[reason] += 1
+    def drop(self, reason: str, n: int = 1) -> None:
+        """Count ``n`` records that never became a fix."""
+        self.received += n
+        self.dropped[reason] += n
 
     def refuse(self, reason: str) -> None:
         """A fix this counter accepted was turned away later (e.g. ``too_many_ues`` by the collector)."""
@@ -150,25 +151,38 @@ class DropCounter:
 class FixFeed:
     """Base of every feed: an async iterator of valid fixes with a :class:`DropCounter`.
 
-    Subclasses implement :meth:`_raw`, an async iterator of raw records (mappings
-    or :class:`Fix`); validation and counting happen here, once for all feeds.
+    The contract of a feed kind is one hook, :meth:`_raw`: an async iterator of
+    raw records (mappings like ``{"ue_id", "t", "lat", "lon"}``, or :class:`Fix`).
+    Iterating the feed validates and counts every record ``_raw`` yields, here,
+    once for all feeds (``received``, ``accepted`` and drops by reason, in
+    delivery order). The only counting a feed does itself is of input that
+    never becomes a record (``self.counter.drop(reason)``: a file row that is
+    not a fix, an undecodable datagram).
+
+    A push feed (UDP) that must count a datagram when it arrives, even while
+    nobody iterates, validates in its receive callback with
+    ``self.counter.admit`` and sets :attr:`admits_on_arrival`: its ``_raw``
+    then yields only fixes already counted, and they are not counted again.
+
+    A new kind is one module in :mod:`gcs.feed` that subclasses this and
+    registers a :class:`gcs.feed.registry.FeedKind` (see that module).
     """
 
     name = "feed"
     #: None: the feed's time is its own (a replay's recorded times). A number: feed time is Unix wall time,
     #: and no fix further than this many seconds from the wall clock is ever delivered (a live source).
     max_clock_skew_s: float | None = None
+    admits_on_arrival = False
 
     def __init__(self) -> None:
         self.counter = DropCounter()
 
-    async def _raw(self) -> AsyncIterator[Any]:  # pragma: no cover - abstract
-        raise NotImplementedError
-        yield
+    def _raw(self) -> AsyncIterator[Any]:  # pragma: no cover - abstract
+        raise NotImplementedError(f"{type(self).__name__} must implement _raw()")
 
     async def __aiter__(self) -> AsyncIterator[Fix]:
         async for raw in self._raw():
-            fix = self.counter.admit(raw)
+            fix = raw if self.admits_on_arrival else self.counter.admit(raw)
             if fix is not None:
                 yield fix
 

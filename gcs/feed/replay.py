@@ -15,7 +15,6 @@ what a replay for the controller needs.
 from __future__ import annotations
 
 import asyncio
-import csv
 import math
 from collections.abc import AsyncIterator, Iterable
 from pathlib import Path
@@ -24,16 +23,29 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from .base import DropCounter, Fix, FixFeed
+from .base import BadFix, DropCounter, Fix, FixFeed, parse_fix
+from .registry import FeedKind, FeedRequest, register
 
 
 class ReplayFeed(FixFeed):
-    """Emit already-validated fixes in time order at ``speedup`` x real time."""
+    """Emit recorded fixes in time order at ``speedup`` x real time.
+
+    Records are checked for shape when loaded (a bad one is counted as dropped
+    then) and sorted by time; the base class counts each fix as it is delivered,
+    so "received"/"accepted" in the flight log mean what reached the controller
+    by then. ``reordered`` is how many records came out of time order in the
+    source and were sorted rather than dropped.
+    """
 
     name = "replay"
 
     def __init__(
-        self, fixes: Iterable[Fix], speedup: float = 1.0, counter: DropCounter | None = None, source: str = ""
+        self,
+        fixes: Iterable[Fix],
+        speedup: float = 1.0,
+        counter: DropCounter | None = None,
+        source: str = "",
+        reordered: int = 0,
     ) -> None:
         super().__init__()
         if counter is not None:
@@ -43,43 +55,35 @@ class ReplayFeed(FixFeed):
         self.speedup = float(speedup)
         self.fixes = sorted(fixes, key=lambda f: f.t)  # stable: a UE's own order is kept
         self.source = source
-        # Bad records were counted as they were loaded; good ones count when they are delivered,
-        # so "received"/"accepted" in the flight log mean what reached the controller by then.
-        self.counter.received -= self.counter.accepted
-        self.counter.accepted = 0
+        self.reordered = reordered
 
     @classmethod
     def from_records(cls, records: Iterable[Any], speedup: float = 1.0, source: str = "") -> ReplayFeed:
-        """Validate raw records (mappings) in their recorded order; bad ones are counted and skipped."""
+        """Check raw records (mappings) for shape; bad ones are counted as dropped and skipped."""
         counter = DropCounter()
-        fixes = [f for f in (counter.admit(r) for r in records) if f is not None]
+        fixes: list[Fix] = []
+        for r in records:
+            try:
+                fixes.append(r if isinstance(r, Fix) else parse_fix(r))
+            except BadFix as err:
+                counter.drop(err.reason)
         return cls(fixes, speedup, counter, source)
 
     @classmethod
     def from_csv(cls, path: str | Path, speedup: float = 1.0) -> ReplayFeed:
-        """A ``ue_id,t,lat,lon`` CSV (the project's interchange format); garbage rows are counted."""
-        path = Path(path)
-        try:
-            fh = path.open(newline="", encoding="utf-8", errors="replace")
-        except OSError as err:
-            raise InputError(f"{path}: cannot open: {err.strerror or err}") from None
-        with fh:
-            reader = csv.reader(fh)
-            header = next(reader, None)
-            if header is None:
-                raise InputError(f"{path}: empty file, expected a header ue_id,t,lat,lon")
-            cols = [h.strip().lower() for h in header]
-            missing = [c for c in ("t", "lat", "lon") if c not in cols] + (
-                [] if any(c in cols for c in ("ue_id", "id")) else ["ue_id"]
-            )
-            if missing:
-                raise InputError(f"{path}: header: missing column(s) {', '.join(missing)}; expected ue_id,t,lat,lon")
-            records = (
-                dict(zip(cols, (v.strip() for v in row))) if len(row) == len(cols) else {"_short": True}
-                for row in reader
-                if row
-            )
-            return cls.from_records(records, speedup, str(path))
+        """A ``ue_id,t,lat,lon`` CSV through the project's one reader (:func:`gcs.data.trajcsv.read_fixes`)."""
+        from ..data.trajcsv import read_fixes
+
+        got = read_fixes(path)
+        tr = got.traj
+        fixes = [
+            Fix(str(u), float(t), float(la), float(lo))
+            for u, t, la, lo in zip(tr.ue_id, tr.t_s, tr.lat_deg, tr.lon_deg)
+        ]
+        counter = DropCounter()
+        for reason, n in got.skipped.items():
+            counter.drop(reason, n)
+        return cls(fixes, speedup, counter, str(path), got.reordered)
 
     @classmethod
     def from_trajectories(cls, traj: Any, speedup: float = 1.0, align: bool = False, source: str = "") -> ReplayFeed:
@@ -95,7 +99,7 @@ class ReplayFeed(FixFeed):
         )
         return cls.from_records(records, speedup, source)
 
-    async def __aiter__(self) -> AsyncIterator[Fix]:
+    async def _raw(self) -> AsyncIterator[Fix]:
         if not self.fixes:
             return
         loop = asyncio.get_running_loop()
@@ -109,8 +113,6 @@ class ReplayFeed(FixFeed):
                     await asyncio.sleep(delay)
             elif i % 256 == 0:
                 await asyncio.sleep(0)  # let the controller run between bursts
-            self.counter.received += 1
-            self.counter.accepted += 1
             yield fix
 
     @property
@@ -118,7 +120,13 @@ class ReplayFeed(FixFeed):
         return (self.fixes[-1].t - self.fixes[0].t) if self.fixes else 0.0
 
     def describe(self) -> dict[str, Any]:
-        return {"kind": self.name, "source": self.source, "speedup": self.speedup, "fixes": len(self.fixes)}
+        return {
+            "kind": self.name,
+            "source": self.source,
+            "speedup": self.speedup,
+            "fixes": len(self.fixes),
+            "reordered": self.reordered,
+        }
 
 
 def split_trips(traj: Any, gap_s: float = 1200.0) -> Any:
@@ -205,3 +213,20 @@ def geolife_feed(
     traj = trips_together(geolife_trips(root, users), centre, area_m, seed)
     where = "re-centred" if centre is not None else "recorded places"
     return ReplayFeed.from_trajectories(traj, speedup, source=f"{root} (trips together, {where})")
+
+
+def _open_csv(req: FeedRequest) -> ReplayFeed:
+    return ReplayFeed.from_csv(req.require_arg("PATH"), req.speedup)  # no usable row: an InputError
+
+
+def _open_geolife(req: FeedRequest) -> ReplayFeed:
+    from .synthetic import crowd_area
+
+    cfg = req.fleet.feed
+    lat, lon, side = crowd_area(req.fleet)
+    centre = (lat, lon) if cfg.recentre else None
+    return geolife_feed(req.require_arg("DIR"), req.speedup, centre=centre, area_m=side, seed=cfg.seed)
+
+
+register(FeedKind("csv", "csv:PATH", "replay a ue_id,t,lat,lon CSV", _open_csv, needs_arg=True))
+register(FeedKind("geolife", "geolife:DIR", "replay GeoLife trips, started together", _open_geolife, True))

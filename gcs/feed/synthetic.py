@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..config import Fleet
+from ..errors import InputError
+from .registry import FeedKind, FeedRequest, register
 from .replay import ReplayFeed
 
 
@@ -55,3 +57,22 @@ class SyntheticFeed(ReplayFeed):
         base = ReplayFeed.from_trajectories(traj, speedup, source=f"synthetic n={n_ues} seed={seed}")
         super().__init__(base.fixes, speedup, base.counter, base.source)
         self.n_ues, self.seed, self.step_s = n_ues, seed, step_s
+
+
+MAX_SYNTHETIC_FIXES = 20_000_000  # ~2 GB of Python fix objects: beyond it, a replay file or a longer lambda
+
+
+def _open_synthetic(req: FeedRequest) -> SyntheticFeed:
+    fleet = req.fleet
+    n_fixes = fleet.feed.ues * (req.duration_s / fleet.sample_interval_s + 1)
+    if n_fixes > MAX_SYNTHETIC_FIXES:
+        raise InputError(
+            f"feed: a synthetic crowd of {fleet.feed.ues} UEs for {req.duration_s:g} s every {fleet.sample_interval_s:g} s "
+            f"is {n_fixes:.3g} fixes (limit {MAX_SYNTHETIC_FIXES:.0e}); lower feed.ues or --duration/--periods"
+        )
+    return SyntheticFeed(
+        fleet, fleet.feed.ues, req.duration_s, fleet.sample_interval_s, req.speedup, seed=fleet.feed.seed
+    )
+
+
+register(FeedKind("synthetic", "synthetic", "the built-in synthetic crowd around the fleet's homes", _open_synthetic))

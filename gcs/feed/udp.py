@@ -33,6 +33,7 @@ from typing import Any
 
 from ..errors import InputError
 from .base import BadFix, Fix, FixFeed, parse_fix
+from .registry import FeedKind, FeedRequest, register
 
 MAX_DATAGRAM = 8192
 MAX_CLOCK_SKEW_S = 10.0
@@ -73,6 +74,7 @@ class UdpFeed(FixFeed):
     """
 
     name = "udp"
+    admits_on_arrival = True  # counted in _on_datagram, so a datagram counts even before anyone reads
 
     def __init__(
         self,
@@ -149,7 +151,7 @@ class UdpFeed(FixFeed):
         if admitted is not None:
             self._queue.put_nowait(admitted)
 
-    async def __aiter__(self) -> AsyncIterator[Fix]:
+    async def _raw(self) -> AsyncIterator[Fix]:
         await self.start()
         while not self._closed:
             fix = await self._queue.get()
@@ -177,3 +179,13 @@ class UdpFeed(FixFeed):
 
 
 _END = object()
+
+
+def _open_udp(req: FeedRequest) -> UdpFeed:
+    cfg = req.fleet.feed
+    return UdpFeed(
+        req.arg or cfg.bind, max_datagram_bytes=cfg.max_datagram_bytes, max_clock_skew_s=cfg.max_clock_skew_s
+    )
+
+
+register(FeedKind("udp", "udp[:HOST:PORT]", "JSON fixes, one per datagram (default: the fleet's feed.bind)", _open_udp))
