@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import InputError
 from .fence import Fence, polygon_problem
@@ -27,16 +27,31 @@ from .textio import MAX_CONFIG_BYTES, read_text
 # Numbers are strict: a quoted "12" or a typo like 3_9.98 is an error, not a number pydantic guessed.
 # Every bound below is one a field run stays far inside; outside it a value "validates" but cannot run
 # (a 1e308 s period, a 1 us sampling interval that allocates hundreds of GiB, a 2**70 seed).
-Lat = Annotated[float, Field(strict=True, ge=-90.0, le=90.0, allow_inf_nan=False)]
-Lon = Annotated[float, Field(strict=True, ge=-180.0, le=180.0, allow_inf_nan=False)]
-Positive = Annotated[float, Field(strict=True, gt=0.0, le=1e9, allow_inf_nan=False)]
-NonNegative = Annotated[float, Field(strict=True, ge=0.0, le=1e9, allow_inf_nan=False)]
-Percent = Annotated[float, Field(strict=True, ge=0.0, le=100.0, allow_inf_nan=False)]
+_DECIMAL = re.compile(r"[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?")
+
+
+def _number_text(v: object) -> object:
+    """Accept a plain decimal written as text (PyYAML 1.1 reads ``2.0e9`` as a string); refuse ``3_9.98``."""
+    if isinstance(v, str):
+        if not _DECIMAL.fullmatch(v.strip()):
+            raise ValueError(f"not a number: {v!r}")
+        return float(v)
+    return v
+
+
+_N = BeforeValidator(_number_text)
+
+
+Lat = Annotated[float, _N, Field(strict=True, allow_inf_nan=False, ge=-90.0, le=90.0)]
+Lon = Annotated[float, _N, Field(strict=True, allow_inf_nan=False, ge=-180.0, le=180.0)]
+Positive = Annotated[float, _N, Field(strict=True, allow_inf_nan=False, gt=0.0, le=1e9)]
+NonNegative = Annotated[float, _N, Field(strict=True, allow_inf_nan=False, ge=0.0, le=1e9)]
+Percent = Annotated[float, _N, Field(strict=True, allow_inf_nan=False, ge=0.0, le=100.0)]
 Seed = Annotated[int, Field(strict=True, ge=0, le=2**32 - 1)]  # numpy/scikit-learn seeds are 32-bit
-Seconds = Annotated[float, Field(strict=True, gt=0.0, le=86_400.0, allow_inf_nan=False)]  # at most a day
-Interval = Annotated[float, Field(strict=True, ge=0.05, le=3600.0, allow_inf_nan=False)]  # a sampling step
-Timeout = Annotated[float, Field(strict=True, gt=0.0, le=3600.0, allow_inf_nan=False)]
-Speed = Annotated[float, Field(strict=True, gt=0.0, le=100.0, allow_inf_nan=False)]  # m/s
+Seconds = Annotated[float, _N, Field(strict=True, allow_inf_nan=False, gt=0.0, le=86_400.0)]  # at most a day
+Interval = Annotated[float, _N, Field(strict=True, allow_inf_nan=False, ge=0.05, le=3600.0)]  # a sampling step
+Timeout = Annotated[float, _N, Field(strict=True, allow_inf_nan=False, gt=0.0, le=3600.0)]
+Speed = Annotated[float, _N, Field(strict=True, allow_inf_nan=False, gt=0.0, le=100.0)]  # m/s
 MAX_SAMPLES = 10_000  # samples in one window (tau / lambda) or one history / horizon (history_s / step_s)
 MAX_FENCE_VERTICES = 10_000
 
@@ -107,7 +122,7 @@ class Position(_Strict):
 
     lat: Lat
     lon: Lon
-    alt_amsl_m: Annotated[float, Field(strict=True, ge=-500.0, le=9000.0, allow_inf_nan=False)] = 0.0
+    alt_amsl_m: Annotated[float, _N, Field(strict=True, allow_inf_nan=False, ge=-500.0, le=9000.0)] = 0.0
 
 
 class Airframe(_Strict):
@@ -128,7 +143,7 @@ class Airframe(_Strict):
     induced_power_correction: NonNegative = 0.1  # k
     mean_hover_induced_velocity_m_s: Positive = 4.03  # v0
     profile_drag_coefficient: Positive = 0.012  # delta
-    battery_wh: Annotated[float, Field(strict=True, gt=0.0, le=100_000.0, allow_inf_nan=False)] = 150.0
+    battery_wh: Annotated[float, _N, Field(strict=True, allow_inf_nan=False, gt=0.0, le=100_000.0)] = 150.0
     cruise_speed_m_s: Speed = 10.0
     max_speed_m_s: Speed = 15.0
     climb_rate_m_s: Speed = 3.0
@@ -172,8 +187,8 @@ class Geofence(_Strict):
 
     inclusion: Ring
     exclusions: list[Ring] = []
-    margin_m: Annotated[float, Field(strict=True, ge=0.0, le=1000.0, allow_inf_nan=False)] = 5.0
-    max_alt_m: Annotated[float, Field(strict=True, gt=0.0, le=10_000.0, allow_inf_nan=False)] = 120.0
+    margin_m: Annotated[float, _N, Field(strict=True, allow_inf_nan=False, ge=0.0, le=1000.0)] = 5.0
+    max_alt_m: Annotated[float, _N, Field(strict=True, allow_inf_nan=False, gt=0.0, le=10_000.0)] = 120.0
     action: Literal["hold", "rtl", "land"] = "rtl"
 
     @field_validator("inclusion")
@@ -228,11 +243,11 @@ class Placement(_Strict):
     """
 
     environment: Literal["suburban", "urban", "dense_urban", "high_rise_urban"] = "urban"
-    carrier_hz: Annotated[float, Field(strict=True, ge=1e8, le=1e11, allow_inf_nan=False)] = 2.0e9
-    max_path_loss_db: Annotated[float, Field(strict=True, gt=0.0, le=250.0, allow_inf_nan=False)] = 100.0
-    coverage_radius_m: Annotated[float, Field(strict=True, gt=0.0, le=100_000.0, allow_inf_nan=False)] | None = None
-    bandwidth_hz: Annotated[float, Field(strict=True, gt=0.0, le=1e11, allow_inf_nan=False)] = 20.0e6
-    min_rate_hz: Annotated[float, Field(strict=True, gt=0.0, le=1e11, allow_inf_nan=False)] = 0.2e6
+    carrier_hz: Annotated[float, _N, Field(strict=True, allow_inf_nan=False, ge=1e8, le=1e11)] = 2.0e9
+    max_path_loss_db: Annotated[float, _N, Field(strict=True, allow_inf_nan=False, gt=0.0, le=250.0)] = 100.0
+    coverage_radius_m: Annotated[float, _N, Field(strict=True, allow_inf_nan=False, gt=0.0, le=100_000.0)] | None = None
+    bandwidth_hz: Annotated[float, _N, Field(strict=True, allow_inf_nan=False, gt=0.0, le=1e11)] = 20.0e6
+    min_rate_hz: Annotated[float, _N, Field(strict=True, allow_inf_nan=False, gt=0.0, le=1e11)] = 0.2e6
     seed: Seed = 0
 
     @model_validator(mode="after")
@@ -280,7 +295,7 @@ class Feed(_Strict):
     kind: str = "synthetic"  # a kind registered in gcs.feed.registry
     path: str | None = None  # csv file or GeoLife Data/ directory
     bind: str = "127.0.0.1:47800"  # udp: address to listen on
-    speedup: Annotated[float, Field(strict=True, gt=0.0, le=1e6, allow_inf_nan=False)] = 1.0  # time compression
+    speedup: Annotated[float, _N, Field(strict=True, allow_inf_nan=False, gt=0.0, le=1e6)] = 1.0  # time compression
     ues: Annotated[int, Field(strict=True, ge=1, le=100_000)] = 60  # synthetic crowd size
     seed: Seed = 0
     # A live feed's ``t`` is Unix time: a fix further than this from the wall clock is dropped (``clock_skew``),
@@ -320,8 +335,8 @@ class Fleet(_Strict):
 
     # The name goes into the default log file name (flight-<name>.jsonl): no path separators.
     name: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")] = "fleet"
-    altitude_m: Annotated[float, Field(strict=True, gt=2.0, le=10_000.0, allow_inf_nan=False)]  # above home
-    period_s: Annotated[float, Field(strict=True, ge=1.0, le=86_400.0, allow_inf_nan=False)]  # T
+    altitude_m: Annotated[float, _N, Field(strict=True, allow_inf_nan=False, gt=2.0, le=10_000.0)]  # above home
+    period_s: Annotated[float, _N, Field(strict=True, allow_inf_nan=False, ge=1.0, le=86_400.0)]  # T
     sample_interval_s: Interval  # lambda
     sample_window_s: Seconds  # tau
     vehicles: Annotated[list[Vehicle], Field(min_length=1)]
