@@ -410,6 +410,9 @@ class Controller:
         except asyncio.CancelledError:
             self.stop_reason = self.stop_reason or "cancelled"
             raise
+        except Exception as err:  # a crash must not end the log as "done"
+            self.stop_reason = f"crashed: {type(err).__name__}: {err}"
+            raise
         finally:
             await self._finish([watch, pump, *self._bg], installed)
         self.summary.reason = self.stop_reason or "done"

@@ -34,6 +34,7 @@ from ..plan import UavState, plan_period
 from ..plan.period import fence_of
 from ..plan.placement import RADIUS_RTOL, serve_ues
 from ..plan.radio import coverage_radius_m
+from ..textio import save_figure
 from .log import LogContents
 
 
@@ -58,7 +59,7 @@ def ue_series(contents: LogContents) -> UeSeries:
     """Stitch the ``ues`` records (each adds the samples since the previous one) into one array."""
     recs = contents.of("ues")
     if not recs:
-        raise InputError("flight log has no 'ues' records (actual UE positions): nothing to measure coverage on")
+        raise InputError(f"{contents.source}: no 'ues' records (actual UE positions): nothing to measure coverage on")
     ids: list[str] = []
     index: dict[str, int] = {}
     for r in recs:
@@ -303,9 +304,32 @@ class Report:
 
 def _fleet_of(contents: LogContents) -> Fleet:
     start = contents.first("start")
-    if start is None or "fleet" not in start:
-        raise InputError("flight log has no 'start' record with the fleet: not a gcs flight log")
-    return parse_fleet(start["fleet"], "flight log start.fleet")
+    if start is None:
+        raise InputError(f"{contents.source}: no 'start' record with the fleet: not a gcs flight log")
+    return parse_fleet(start["fleet"], f"{contents.where(start)}: start.fleet")
+
+
+def _check_vehicles(contents: LogContents, fleet: Fleet) -> None:
+    """Every UAV a plan or command names is one of the fleet's (a hand-edited log is caught here, in one line)."""
+    known = {v.id for v in fleet.vehicles}
+    for r in contents.records:
+        if r["type"] == "plan":
+            names, what = list(r["available"]) + list(r.get("uav_positions") or {}), "plan.available"
+        elif r["type"] == "command":
+            names, what = [r["uav"]], "command.uav"
+        else:
+            continue
+        unknown = [n for n in names if n not in known]
+        if unknown:
+            raise InputError(f"{contents.where(r)}: {what}: unknown UAV {unknown[0]!r} (fleet: {', '.join(known)})")
+
+
+def _plans(contents: LogContents) -> list[dict[str, Any]]:
+    """The plan records in period order (the schema guarantees period, feed_t, available and targets)."""
+    plans = sorted(contents.of("plan"), key=lambda r: (r["period"], r.get("wall_t") or 0))
+    if not plans:
+        raise InputError(f"{contents.source}: no 'plan' records: the run never planned a period")
+    return plans
 
 
 def _flown(contents: LogContents) -> tuple[dict[str, list[tuple[float, float, float]]], float]:
@@ -334,11 +358,11 @@ def predictive_arm(plans: list[dict[str, Any]], contents: LogContents) -> tuple[
     held: dict[str, tuple[float, float]] = {}
     by_period: dict[int, list[dict[str, Any]]] = {}
     for c in contents.of("command"):
-        if c.get("cmd") == "reposition":
+        if c["cmd"] == "reposition" and c.get("period") is not None:
             by_period.setdefault(int(c["period"]), []).append(c)
     for p in plans:
         for c in by_period.get(int(p["period"]), []):
-            if c.get("ok"):
+            if c["ok"] and c.get("lat") is not None and c.get("lon") is not None:
                 held[c["uav"]] = (float(c["lat"]), float(c["lon"]))
                 arm.distance_m += float(c.get("distance_m") or 0.0)
                 arm.energy_j += float(c.get("energy_j") or 0.0)
@@ -387,13 +411,11 @@ def build_report(
     runs on the *same UE samples* (one crowd, one T), so the reactive arm is planned once, not per scheme.
     """
     fleet = fleet or _fleet_of(contents)
+    _check_vehicles(contents, fleet)
     start = contents.first("start") or {}
     radius = coverage_radius_m(fleet.altitude_m, fleet.placement)
     ues = ue_series(contents)
-    plans = sorted(contents.of("plan"), key=lambda r: (r["period"], r.get("wall_t", 0)))
-    plans = [p for p in plans if p.get("targets") is not None]
-    if not plans:
-        raise InputError("flight log has no 'plan' records: the run never planned a period")
+    plans = _plans(contents)
 
     pred, by_period = predictive_arm(plans, contents)
     key = _reactive_key(plans)
@@ -430,7 +452,20 @@ def build_report(
     ]
     if live:
         out.coverage_flown = _flown_coverage(out.t_s, tracks, ues, fleet, radius)
-    # Per-period mean coverage, predictive vs reactive.
+    _per_period(out, plans, ues, by_period, base_dist, live)
+    _tallies(out, contents)
+    return out
+
+
+def _per_period(
+    out: Report,
+    plans: list[dict[str, Any]],
+    ues: UeSeries,
+    by_period: dict[int, list[dict[str, Any]]],
+    base_dist: list[float],
+    live: bool,
+) -> None:
+    """Per-period mean coverage, predictive vs reactive (and flown, live), with each arm's distance."""
     tt = np.array(out.t_s)
     for i, p in enumerate(plans):
         t = float(p["feed_t"])
@@ -453,19 +488,22 @@ def build_report(
         if live:
             pp["coverage_flown"] = Report._mean([out.coverage_flown[j] for j in sel])
         out.per_period.append(pp)
+
+
+def _tallies(out: Report, contents: LogContents) -> None:
+    """Fix counts, safety events, command results and how the log ended."""
     final = [r for r in contents.of("fixes") if r.get("final")] or contents.of("fixes")
     if final:
         out.fixes = {k: final[-1].get(k) for k in ("received", "accepted", "dropped")}
     for ev in contents.of("safety"):
-        out.safety[ev.get("kind", "?")] = out.safety.get(ev.get("kind", "?"), 0) + 1
+        out.safety[ev["kind"]] = out.safety.get(ev["kind"], 0) + 1
     for c in contents.of("command"):
-        key = f"{c.get('cmd')}:{c.get('result')}"
+        key = f"{c['cmd']}:{c['result']}"
         out.commands[key] = out.commands.get(key, 0) + 1
     end = contents.first("end")
     out.complete = end is not None
-    out.end_reason = (end or {}).get("reason", "log ends without an 'end' record (killed?)")
+    out.end_reason = end["reason"] if end is not None else "log ends without an 'end' record (killed?)"
     out.bad_lines = contents.bad_lines
-    return out
 
 
 def format_report(r: Report) -> str:
@@ -544,5 +582,5 @@ def plot_report(r: Report, out_png: str) -> None:
     ax.legend(loc="lower left")
     ax.set_title("Coverage on actual UE positions")
     fig.tight_layout()
-    fig.savefig(out_png, dpi=120)
+    save_figure(fig, out_png)
     plt.close(fig)

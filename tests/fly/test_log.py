@@ -14,24 +14,36 @@ import pytest
 
 from gcs.errors import InputError
 from gcs.fly.log import FlightLog, read_log
+from gcs.fly.schema import LOG_VERSION
 
 
 def test_records_are_strict_json(tmp_path):
     p = tmp_path / "f.jsonl"
     with FlightLog(p) as log:
-        log.write("start", x=np.float64(1.5), n=np.int64(3), bad=float("nan"), arr=np.array([1.0, np.inf]))
+        log.write(
+            "start",
+            mode="dry-run",
+            fleet={},
+            x=np.float64(1.5),
+            n=np.int64(3),
+            bad=float("nan"),
+            arr=np.array([1.0, np.inf]),
+        )
         log.write("end", reason="done")
     lines = p.read_text().splitlines()
     assert len(lines) == 2
     rec = json.loads(lines[0])
     assert rec["x"] == 1.5 and rec["n"] == 3 and rec["bad"] is None and rec["arr"] == [1.0, None]
+    assert rec["log_version"] == LOG_VERSION
     c = read_log(p)
     assert c.complete and c.bad_lines == 0
 
 
 def test_torn_line_counted(tmp_path):
     p = tmp_path / "f.jsonl"
-    p.write_text('{"type":"start","wall_t":1}\n{"type":"plan","wall_t":2,"x":[1,2\n')
+    p.write_text(
+        '{"type":"fixes","wall_t":1,"received":0,"accepted":0,"dropped":{}}\n{"type":"plan","wall_t":2,"x":[1,2\n'
+    )
     c = read_log(p)
     assert len(c.records) == 1 and c.bad_lines == 1 and not c.complete
     (tmp_path / "e.jsonl").write_text("garbage\n")
@@ -47,7 +59,7 @@ def test_log_readable_after_sigkill(tmp_path):
         "log = FlightLog(sys.argv[1])\n"
         "i = 0\n"
         "while True:\n"
-        "    log.write('state', i=i, payload=list(range(50)))\n"
+        "    log.write('state', vehicles={}, i=i, payload=list(range(50)))\n"
         "    i += 1\n"
     )
     proc = subprocess.Popen([sys.executable, "-c", code, str(p)])
