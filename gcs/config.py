@@ -477,7 +477,7 @@ class StrictYamlLoader(yaml.SafeLoader):
 
     def compose_node(self, parent: yaml.Node | None, index: int) -> yaml.Node | None:
         if self.check_event(yaml.AliasEvent):
-            event = self.peek_event()  # type: ignore[no-untyped-call]
+            event = self.peek_event()
             raise yaml.composer.ComposerError(
                 None, None, "anchors and aliases (*name) are not supported in a fleet file", event.start_mark
             )
@@ -487,7 +487,7 @@ class StrictYamlLoader(yaml.SafeLoader):
                 None,
                 None,
                 f"nested more than {MAX_YAML_DEPTH} levels deep",
-                self.peek_event().start_mark,  # type: ignore[no-untyped-call]
+                self.peek_event().start_mark,
             )
         try:
             return super().compose_node(parent, index)

@@ -88,8 +88,7 @@ class Fence:
 
     def allowed_area_m2(self) -> float:
         """Area left for targets once kept ``margin_m`` inside the boundary (0: the margin swallows the fence)."""
-        region = self._allowed
-        shrunk = region.buffer(-self.margin_m) if self.margin_m > 0 else region  # type: ignore[attr-defined]
+        shrunk = self._allowed.buffer(-self.margin_m) if self.margin_m > 0 else self._allowed
         return float(shrunk.area)
 
     def contains(self, lat_deg: ArrayLike, lon_deg: ArrayLike) -> NDArray[np.bool_]:

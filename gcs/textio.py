@@ -19,6 +19,7 @@ import io
 import os
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 from .errors import InputError
 
@@ -110,9 +111,9 @@ def output_path(path: str | os.PathLike[str], what: str, suffixes: tuple[str, ..
     return p
 
 
-def write_text(path: Path, text: str, what: str) -> None:
-    """Write a whole output file, or one :class:`InputError` line (disk full, permission)."""
+def save_figure(fig: Any, path: str | os.PathLike[str], dpi: int = 120, **options: Any) -> None:
+    """``fig.savefig(path)`` with a write failure (disk full, permission) as one :class:`InputError` line."""
     try:
-        path.write_text(text, encoding="utf-8")
+        fig.savefig(path, dpi=dpi, **options)
     except OSError as err:
-        raise InputError(f"{path}: cannot write {what}: {err.strerror or err}") from None
+        raise InputError(f"{path}: cannot write plot: {err.strerror or err}") from None

@@ -7,6 +7,7 @@ import json
 from typing import Any
 
 from gcs.config import Airframe
+from gcs.errors import InputError
 from gcs.plan.period import COSTS, assign_positions
 from gcs.ue_csv import read_points_csv
 
@@ -18,7 +19,10 @@ example (the paper's Section IV-B, Table I):
 Both files have a header row id,lat,lon. Rectangular problems are fine: with more
 current positions than targets some UAVs get none, and the other way round.
 Energy uses the default rotary-wing airframe (Zeng et al. 2019) at its cruise speed.
+At most 4000 x 4000 pairs (a dense cost matrix of 128 MB; Kuhn-Munkres is cubic).
 """
+
+MAX_PAIRS = 4000 * 4000
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -39,6 +43,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     cur = read_points_csv(args.current)
     tgt = read_points_csv(args.targets)
+    n_pairs = len(cur.ids) * len(tgt.ids)
+    if n_pairs > MAX_PAIRS:
+        big = args.current if len(cur.ids) >= len(tgt.ids) else args.targets
+        raise InputError(
+            f"{big}: {len(cur.ids)} current x {len(tgt.ids)} target positions is {n_pairs:,} pairs; "
+            f"the limit is {MAX_PAIRS:,} (e.g. 4000 x 4000)"
+        )
     pairs, total_d, total_e = assign_positions(
         cur.latlon, tgt.latlon, args.cost, Airframe(), row_names=cur.ids, col_names=tgt.ids
     )

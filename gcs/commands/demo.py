@@ -58,6 +58,7 @@ def main(args: argparse.Namespace) -> int:
     from gcs.fly.log import FlightLog, read_log
     from gcs.fly.report import build_report, format_report, plot_report
     from gcs.fly.vehicle import quiet_mavsdk
+    from gcs.textio import PLOT_SUFFIXES, output_path
     from gcs.ui.live import live_view
     from gcs.ui.server import ui_options
 
@@ -66,6 +67,9 @@ def main(args: argparse.Namespace) -> int:
     if args.periods < 1 or args.ues < 1 or not args.time_scale > 0:
         raise InputError("--periods and --ues must be >= 1 and --time-scale > 0")
     ui = ui_options(args.ui, args.ui_token, args.tiles) if args.ui is not None else None
+    output_path(args.log, "flight log")
+    if args.plot:
+        output_path(args.plot, "plot", PLOT_SUFFIXES)
     quiet_mavsdk()
     fleet = demo_fleet(free_udp_ports(args.vehicles), ues=args.ues)
     from gcs.data.synthetic import CROWDS

@@ -13,6 +13,7 @@ from gcs.plan.cluster import UEClusterer
 from gcs.plan.period import COSTS, UavState, fence_of, plan_period
 from gcs.plan.placement import DensityAwarePlacement, serve_ues
 from gcs.plan.radio import coverage_radius_m
+from gcs.textio import PLOT_SUFFIXES, output_path, save_figure
 from gcs.ue_csv import read_points_csv
 
 EPILOG = """\
@@ -97,7 +98,7 @@ def plot_plan(path: str, fleet: Fleet, ue_latlon: np.ndarray, uavs: list[UavStat
     ax.set_ylabel("north, m")
     ax.set_title(f"{fleet.name}: coverage {100 * plan.coverage_ratio:.1f}%, moves {plan.total_distance_m:.0f} m")
     ax.legend(loc="upper right", fontsize=8)
-    fig.savefig(path, dpi=120, bbox_inches="tight")
+    save_figure(fig, path, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -123,6 +124,8 @@ def compare_placements(fleet: Fleet, ue_latlon: np.ndarray, n_uavs: int) -> dict
 def run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.battery_pct <= 100.0:
         raise InputError(f"--battery-pct: {args.battery_pct} is outside 0-100")
+    if args.plot:
+        output_path(args.plot, "plot", PLOT_SUFFIXES)
     fleet = load_fleet(args.fleet)
     try:
         coverage_radius_m(fleet.altitude_m, fleet.placement)  # a radio budget that cannot work is a fleet-file error

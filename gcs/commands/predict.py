@@ -18,6 +18,7 @@ import numpy as np
 from gcs.errors import InputError
 from gcs.predict import registry
 from gcs.predict.protocol import Predictor
+from gcs.textio import output_path
 
 _RAW = argparse.RawDescriptionHelpFormatter
 DEFAULT_HORIZON = 100
@@ -141,6 +142,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from gcs.predict.evaluate import default_baselines
     from gcs.predict.model_io import save_model
 
+    output_path(args.out, "model file", (".npz",))  # numpy would quietly append .npz to any other name
     w = _load(args, None)
     given = _users(args.users)
     if given:
@@ -307,7 +309,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from gcs.predict import plots, registry
 
     out = Path(args.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise InputError(f"--out-dir {out}: cannot create the folder: {err.strerror or err}") from None
     written = []
     if args.study:
         try:

@@ -35,7 +35,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 def main(args: argparse.Namespace) -> int:
     from gcs.fly.log import read_log
     from gcs.fly.report import build_report, format_report, plot_report
+    from gcs.textio import PLOT_SUFFIXES, output_path
 
+    if args.plot:
+        output_path(args.plot, "plot", PLOT_SUFFIXES)  # before the work: a bad --plot is refused at once
     rep = build_report(read_log(args.log))
     if args.plot:
         plot_report(rep, args.plot)
