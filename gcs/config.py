@@ -292,7 +292,9 @@ class Prediction(_Strict):
 class Feed(_Strict):
     """Where UE fixes come from."""
 
-    kind: str = "synthetic"  # a kind registered in gcs.feed.registry
+    # A kind registered in gcs.feed.registry (synthetic, csv, geolife, udp, ...); checked when the feed is
+    # opened, since the fleet file is pure data and knows no feed code.
+    kind: Annotated[str, Field(pattern=r"^[a-z][a-z0-9_-]{0,31}$")] = "synthetic"
     path: str | None = None  # csv file or GeoLife Data/ directory
     bind: str = "127.0.0.1:47800"  # udp: address to listen on
     speedup: Annotated[float, _N, Field(strict=True, allow_inf_nan=False, gt=0.0, le=1e6)] = 1.0  # time compression
@@ -307,17 +309,6 @@ class Feed(_Strict):
     max_datagram_bytes: Annotated[int, Field(ge=64, le=65507)] = 8192
     # geolife: every trip starts together; True also moves each trip (rigidly) to start in the fleet's area
     recentre: bool = True
-
-    @model_validator(mode="after")
-    def _known_kind(self) -> Feed:
-        import gcs.feed  # noqa: F401 - importing the package registers every feed kind
-        from gcs.feed.registry import KINDS, usage
-
-        if self.kind not in KINDS:
-            raise ValueError(f"kind: unknown feed kind {self.kind!r}; expected one of {', '.join(KINDS)}")
-        if KINDS[self.kind].needs_arg and not self.path:
-            raise ValueError(f"feed kind {self.kind!r} needs a path ({usage()})")
-        return self
 
 
 class Timeouts(_Strict):

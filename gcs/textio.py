@@ -37,9 +37,13 @@ def _size(n: int) -> str:
     return f"{n / MiB:.0f} MiB" if n >= MiB else f"{n} bytes"
 
 
-def read_bytes(path: str | os.PathLike[str], what: str = "file", limit: int = MAX_CSV_BYTES) -> bytes:
-    """The bytes of ``path``, read ``CHUNK_BYTES`` at a time; more than ``limit`` is an :class:`InputError`."""
+def read_bytes(path: str | os.PathLike[str], what: str = "file", limit: int | None = None) -> bytes:
+    """The bytes of ``path``, read ``CHUNK_BYTES`` at a time; more than ``limit`` is an :class:`InputError`.
+
+    ``limit`` defaults to :data:`MAX_CSV_BYTES` as it is when called.
+    """
     p = Path(path)
+    limit = MAX_CSV_BYTES if limit is None else limit
     try:
         fh = open(p, "rb")  # noqa: SIM115 - closed below; open() errors are reported apart from read errors
     except FileNotFoundError:
@@ -80,7 +84,7 @@ def decode_utf8(p: str | os.PathLike[str], data: bytes, what: str = "file") -> s
         ) from None
 
 
-def read_text(path: str | os.PathLike[str], what: str = "file", limit: int = MAX_CSV_BYTES) -> str:
+def read_text(path: str | os.PathLike[str], what: str = "file", limit: int | None = None) -> str:
     """A UTF-8 text file's contents (BOM accepted) under a size cap; any problem is one :class:`InputError` line."""
     return decode_utf8(path, read_bytes(path, what, limit), what)
 

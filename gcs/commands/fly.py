@@ -151,6 +151,7 @@ def main(args: argparse.Namespace) -> int:
         kind=kind,
         arg=arg,
         speedup=speed,
+        source=str(args.fleet),
     )
     log_path = args.log if args.log is not None else (None if args.dry_run else f"flight-{fleet.name}.jsonl")
     log = FlightLog(log_path, keep_records=False)  # the service may run for days: records go to the file only

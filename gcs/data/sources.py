@@ -43,7 +43,7 @@ def load_trajectories(spec: str, users: list[str] | None = None) -> Loaded:
 
         traj, summary = load_geolife(path, users=users)
         return Loaded(traj, summary.line())
-    if path.is_file():
+    if path.exists():  # a file, or a device/FIFO: read under the size cap
         from gcs.data.trajcsv import read_fixes
 
         got = read_fixes(path)

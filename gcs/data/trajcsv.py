@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
+from gcs.data.fixes import BadFix, parse_fix
 from gcs.data.trajectory import Trajectories
 from gcs.errors import InputError
-from gcs.feed.base import BadFix, parse_fix
 from gcs.textio import csv_rows, read_text
 
 HEADER = ("ue_id", "t", "lat", "lon")

@@ -46,14 +46,23 @@ __all__ = [
 
 
 def open_feed(
-    fleet: Fleet, duration_s: float, *, kind: str | None = None, arg: str | None = None, speedup: float | None = None
+    fleet: Fleet,
+    duration_s: float,
+    *,
+    kind: str | None = None,
+    arg: str | None = None,
+    speedup: float | None = None,
+    source: str = "<fleet>",
 ) -> FixFeed:
-    """The feed of ``fleet.feed``, or ``kind``/``arg`` from ``--feed``; ``speedup=inf`` replays as fast as consumed."""
+    """The feed of ``fleet.feed`` (read from ``source``), or ``kind``/``arg`` from ``--feed``.
+
+    ``speedup=inf`` replays as fast as the consumer takes fixes.
+    """
     cfg = fleet.feed
     name = kind or cfg.kind
     if name not in KINDS:
-        raise InputError(f"feed: unknown kind {name!r}; expected {usage()}")
+        raise InputError(f"{source}: feed.kind: unknown kind {name!r}; expected {usage()}")
     if kind is None or kind == cfg.kind:
         arg = arg or cfg.path
     speed = cfg.speedup if speedup is None else speedup
-    return KINDS[name].open(FeedRequest(name, fleet, arg, duration_s, speed))
+    return KINDS[name].open(FeedRequest(name, fleet, arg, duration_s, speed, source))

@@ -42,11 +42,14 @@ class FeedRequest:
     arg: str | None
     duration_s: float
     speedup: float
+    source: str = "<fleet>"  # the fleet file, for errors about its feed section
 
     def require_arg(self, what: str) -> str:
         """The argument, or one line saying how to give it."""
         if not self.arg:
-            raise InputError(f"feed: kind {self.kind} needs {what} (--feed {self.kind}:{what}, or feed.path)")
+            raise InputError(
+                f"{self.source}: feed.path: kind {self.kind} needs {what} (feed.path, or --feed {self.kind}:{what})"
+            )
         return self.arg
 
 
@@ -58,7 +61,7 @@ class FeedKind:
     usage: str
     help: str
     open: Callable[[FeedRequest], FixFeed]
-    needs_arg: bool = False  # the fleet file must give feed.path for this kind
+    needs_arg: bool = False  # the kind needs feed.path (or --feed kind:ARG)
 
 
 KINDS: dict[str, FeedKind] = {}

@@ -67,7 +67,7 @@ def _open_synthetic(req: FeedRequest) -> SyntheticFeed:
     n_fixes = fleet.feed.ues * (req.duration_s / fleet.sample_interval_s + 1)
     if n_fixes > MAX_SYNTHETIC_FIXES:
         raise InputError(
-            f"feed: a synthetic crowd of {fleet.feed.ues} UEs for {req.duration_s:g} s every {fleet.sample_interval_s:g} s "
+            f"{req.source}: feed.ues: a synthetic crowd of {fleet.feed.ues} UEs for {req.duration_s:g} s every {fleet.sample_interval_s:g} s "
             f"is {n_fixes:.3g} fixes (limit {MAX_SYNTHETIC_FIXES:.0e}); lower feed.ues or --duration/--periods"
         )
     return SyntheticFeed(

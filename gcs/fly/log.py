@@ -191,18 +191,18 @@ def _lines(path: Path) -> Iterator[tuple[int, bytes]]:
         raise InputError(f"{path}: is a directory, expected a flight log") from None
     except OSError as err:
         raise InputError(f"{path}: cannot read flight log: {err.strerror or err}") from None
-    total = 0
+    total, max_line = 0, MAX_LINE_BYTES
     with fh:
         for n in range(1, sys.maxsize):
             try:
-                raw = fh.readline(MAX_LINE_BYTES + 1)
+                raw = fh.readline(max_line + 1)
             except OSError as err:
                 raise InputError(f"{path}: line {n}: cannot read: {err.strerror or err}") from None
             if not raw:
                 return
             total += len(raw)
-            if len(raw) > MAX_LINE_BYTES:
-                raise InputError(f"{path}: line {n}: longer than {MAX_LINE_BYTES // MiB} MiB: not a gcs flight log")
+            if len(raw) > max_line:
+                raise InputError(f"{path}: line {n}: longer than {max_line // MiB} MiB: not a gcs flight log")
             if total > MAX_LOG_BYTES:
                 raise InputError(f"{path}: larger than {MAX_LOG_BYTES // MiB} MiB: not one flight's log")
             yield n, raw
@@ -224,13 +224,18 @@ def iter_log(path: str | Path) -> Iterator[tuple[int, dict[str, Any] | None]]:
 def read_log(path: str | Path) -> LogContents:
     """All readable records of a flight log, checked against the schema of its version.
 
-    An unreadable line (a torn last line after a crash) is counted, not fatal; a
-    readable record of the wrong shape, or a log of a newer version, is one
-    :class:`InputError` line naming the file, the line and the field.
+    An unreadable last line (torn by a crash) is counted, not fatal; an
+    unreadable line with records after it, a record of the wrong shape, or a
+    log of a newer version is one :class:`InputError` line naming the file,
+    the line and the field.
     """
     out = LogContents([], source=str(path))
     for n, rec in iter_log(path):
+        if out.bad_line_numbers:  # a crash tears only the line being written, the last one
+            raise InputError(f"{path}: line {out.bad_line_numbers[0]}: not a JSON record, with more lines after it")
         if rec is None:
+            if n == 1:
+                raise InputError(f"{path}: line 1: not a JSON record: not a gcs flight log")
             out.bad_lines += 1
             out.bad_line_numbers.append(n)
             continue

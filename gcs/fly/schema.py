@@ -209,7 +209,10 @@ def check(rec: dict[str, Any]) -> Record | None:
         msg = str(e.get("msg", "invalid")).removeprefix("Value error, ")
         if e.get("type") == "missing":
             msg = "required field missing"
-        raise SchemaError(str(type_), _where(tuple(e.get("loc", ()))), msg) from None
+        where = _where(tuple(e.get("loc", ())))
+        if not where and ": " in msg:  # a cross-field check names its field first ("lat[0]: 2 samples for 3 t_s")
+            where, msg = msg.split(": ", 1)
+        raise SchemaError(str(type_), where, msg) from None
 
 
 def version_problem(start: dict[str, Any]) -> str | None:

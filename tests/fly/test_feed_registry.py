@@ -79,7 +79,7 @@ def test_new_kind_needs_its_argument_and_help_lists_it(tmp_path, capsys):
     fleet_path, _ = _fleet(tmp_path, kind="grid")
     assert main(["fly", "--fleet", str(fleet_path), "--dry-run"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "feed" in err and "needs a path" in err and "grid:LAT,LON" in err
+    assert err.count("\n") == 1 and f"{fleet_path}: feed.path: kind grid needs LAT,LON" in err
     with pytest.raises(SystemExit):
         main(["fly", "--help"])
     assert "grid:LAT,LON" in capsys.readouterr().out
@@ -91,6 +91,9 @@ def test_unknown_kind_lists_the_registered_ones(tmp_path, capsys):
     err = capsys.readouterr().err
     for k in ("csv:PATH", "geolife:DIR", "synthetic", "udp[:HOST:PORT]", "grid:LAT,LON"):
         assert k in err
+    fleet_path, _ = _fleet(tmp_path, kind="pigeon")
+    assert main(["fly", "--fleet", str(fleet_path), "--dry-run"]) == 2
+    assert f"{fleet_path}: feed.kind: unknown kind 'pigeon'" in capsys.readouterr().err
 
 
 def test_replay_counts_once_through_the_base_class(tmp_path):
