@@ -236,26 +236,21 @@ FEED_ONLY = {  # the feed section is checked when the feed opens: by gcs fly (pl
 }
 
 
-@pytest.mark.parametrize("case", sorted(FEED_ONLY))
-def test_fleet_feed_sections(capsys: pytest.CaptureFixture[str], ws: dict[str, Path], case: str) -> None:
-    changes, field = FEED_ONLY[case]
+def _fleet_with(changes: dict[str, Any]) -> bytes:
     d = FLEET
     for path, value in changes.items():
         d = _set(d, path, value)
-    bad = _write(ws, f"bad-feed-{case.replace(' ', '_')}.yaml", yaml.safe_dump(d).encode())
-    for argv in fleet_commands(ws, bad)[:2]:
-        expect_refused(capsys, ws, f"fleet feed: {case}", argv, bad if "missing" not in case else Path("x.csv"), field)
+    return yaml.safe_dump(d).encode()
 
 
-@pytest.mark.parametrize("case", sorted(FLEET_VALUES))
+@pytest.mark.parametrize("case", sorted(FLEET_VALUES) + sorted(FEED_ONLY))
 def test_fleet_values_that_cannot_run(capsys: pytest.CaptureFixture[str], ws: dict[str, Path], case: str) -> None:
-    changes, field = FLEET_VALUES[case]
-    d = FLEET
-    for path, value in changes.items():
-        d = _set(d, path, value)
-    bad = _write(ws, f"bad-fleet-{case.replace(' ', '_').replace('/', '_')}.yaml", yaml.safe_dump(d).encode())
-    for argv in fleet_commands(ws, bad):
-        expect_refused(capsys, ws, f"fleet value: {case}", argv, bad, field)
+    feed_only = case in FEED_ONLY
+    changes, field = FEED_ONLY[case] if feed_only else FLEET_VALUES[case]
+    bad = _write(ws, f"bad-fleet-{case.replace(' ', '_').replace('/', '_')}.yaml", _fleet_with(changes))
+    named = Path("x.csv") if case == "csv feed path missing" else bad
+    for argv in fleet_commands(ws, bad)[: 2 if feed_only else None]:
+        expect_refused(capsys, ws, f"fleet {'feed' if feed_only else 'value'}: {case}", argv, named, field)
 
 
 YAML_CASES = {
