@@ -66,7 +66,7 @@ def test_geolife_feed_puts_the_crowd_in_the_sim3_fence():
     from gcs.feed import open_feed
 
     fleet = load_fleet(Path(__file__).resolve().parents[2] / "fleet_configs" / "sim-3.yaml")
-    feed = open_feed(fleet, 600.0, kind="geolife", path=str(d), speedup=float("inf"))
+    feed = open_feed(fleet, 600.0, kind="geolife", arg=str(d), speedup=float("inf"))
     t0 = feed.fixes[0].t
     first = {}
     for f in feed.fixes:
