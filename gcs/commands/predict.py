@@ -18,7 +18,7 @@ import numpy as np
 from gcs.errors import InputError
 from gcs.predict import registry
 from gcs.predict.protocol import Predictor
-from gcs.textio import output_path
+from gcs.textio import output_path, read_text
 
 _RAW = argparse.RawDescriptionHelpFormatter
 DEFAULT_HORIZON = 100
@@ -316,9 +316,9 @@ def cmd_plot(args: argparse.Namespace) -> int:
     written = []
     if args.study:
         try:
-            study = json.loads(Path(args.study).read_text())
+            study = json.loads(read_text(args.study, "study file"))
             study["sizes"], study["esn"]
-        except (OSError, json.JSONDecodeError, KeyError, TypeError) as err:
+        except (ValueError, RecursionError, KeyError, TypeError) as err:
             raise InputError(f"{args.study}: not a 'gcs predict study --json' result ({err})") from err
         plots.plot_size_study(study, out / "size_study.png")
         written.append(out / "size_study.png")

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -74,3 +75,26 @@ def test_log_readable_after_sigkill(tmp_path):
     assert len(c.records) >= 50
     assert c.bad_lines <= 1  # at most the line being written when killed
     assert [r["i"] for r in c.records] == list(range(len(c.records)))
+
+
+def test_a_crashed_run_does_not_end_done(tmp_path):
+    import math
+
+    from gcs.config import load_fleet
+    from gcs.feed import open_feed
+    from gcs.fly.controller import Controller, RunOptions, run
+    from gcs.fly.executor import DryFleet
+
+    class Broken(DryFleet):
+        async def send(self, moves):
+            raise RuntimeError("the radio caught fire")
+
+    fleet = load_fleet(Path(__file__).resolve().parents[2] / "fleet_configs" / "sim-3.yaml")
+    p = tmp_path / "crash.jsonl"
+    log = FlightLog(p)
+    feed = open_feed(fleet, 3 * fleet.period_s, speedup=math.inf)
+    ctl = Controller(fleet, feed, Broken(fleet, log), log, RunOptions(periods=1, handle_signals=False))
+    with pytest.raises(RuntimeError, match="caught fire"):
+        run(ctl)
+    end = read_log(p).first("end")
+    assert end is not None and end["reason"] == "crashed: RuntimeError: the radio caught fire"
