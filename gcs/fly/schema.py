@@ -167,6 +167,16 @@ class Exit(Record):
     vehicles: dict[str, VehicleState] = {}
 
 
+class Skip(Record):
+    """Decision times the feed clock had already passed: planned once at the latest, the others skipped."""
+
+    type: Literal["skip"]
+    period: Int
+    from_period: Int
+    periods_skipped: Int
+    detail: Str | None = None
+
+
 class End(Record):
     type: Literal["end"]
     reason: Str
@@ -177,7 +187,7 @@ class End(Record):
 
 MODELS: dict[str, type[Record]] = {
     m.model_fields["type"].annotation.__args__[0]: m  # type: ignore[union-attr]
-    for m in (Start, Preflight, Ues, Fixes, Prediction, Plan, Command, Arrival, Safety, State, Exit, End)
+    for m in (Start, Preflight, Ues, Fixes, Prediction, Plan, Command, Arrival, Safety, State, Exit, Skip, End)
 }
 
 
