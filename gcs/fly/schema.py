@@ -157,7 +157,7 @@ class VehicleState(BaseModel):
 
 class State(Record):
     type: Literal["state"]
-    vehicles: dict[str, VehicleState]
+    vehicles: dict[str, VehicleState] = {}
 
 
 class Exit(Record):
