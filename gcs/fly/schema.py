@@ -101,7 +101,13 @@ class Prediction(Record):
     period: Int
     model: Str | None = None
     ue_ids: list[Str]
-    predicted: list[list[OptNum]]
+    predicted: list[Any]  # per UE: [lat, lon], or [[lat, lon], ...] over the period (whole-period planner)
+
+    @model_validator(mode="after")
+    def _one_per_ue(self) -> Prediction:
+        if len(self.predicted) != len(self.ue_ids):
+            raise ValueError(f"predicted: {len(self.predicted)} rows for {len(self.ue_ids)} ue_ids")
+        return self
 
 
 class Plan(Record):
