@@ -239,6 +239,10 @@ def read_log(path: str | Path) -> LogContents:
             out.bad_lines += 1
             out.bad_line_numbers.append(n)
             continue
+        if not out.records and rec["type"] != "start":  # the writer's first record is always the start
+            raise InputError(
+                f"{path}: line {n}: no 'start' record first (got {rec['type'][:20]!r}): not a gcs flight log"
+            )
         if rec["type"] == "start":
             problem = version_problem(rec)
             if problem:

@@ -42,9 +42,7 @@ def test_records_are_strict_json(tmp_path):
 
 def test_torn_line_counted(tmp_path):
     p = tmp_path / "f.jsonl"
-    p.write_text(
-        '{"type":"fixes","wall_t":1,"received":0,"accepted":0,"dropped":{}}\n{"type":"plan","wall_t":2,"x":[1,2\n'
-    )
+    p.write_text('{"type":"start","wall_t":1,"mode":"dry-run","fleet":{}}\n{"type":"plan","wall_t":2,"x":[1,2\n')
     c = read_log(p)
     assert len(c.records) == 1 and c.bad_lines == 1 and not c.complete
     (tmp_path / "e.jsonl").write_text("garbage\n")
@@ -58,6 +56,7 @@ def test_log_readable_after_sigkill(tmp_path):
         "import sys, time\n"
         "from gcs.fly.log import FlightLog\n"
         "log = FlightLog(sys.argv[1])\n"
+        "log.write('start', mode='dry-run', fleet={}, i=-1)\n"
         "i = 0\n"
         "while True:\n"
         "    log.write('state', vehicles={}, i=i, payload=list(range(50)))\n"
@@ -74,7 +73,7 @@ def test_log_readable_after_sigkill(tmp_path):
     c = read_log(p)
     assert len(c.records) >= 50
     assert c.bad_lines <= 1  # at most the line being written when killed
-    assert [r["i"] for r in c.records] == list(range(len(c.records)))
+    assert [r["i"] for r in c.records] == list(range(-1, len(c.records) - 1))
 
 
 def test_a_crashed_run_does_not_end_done(tmp_path):
@@ -98,3 +97,10 @@ def test_a_crashed_run_does_not_end_done(tmp_path):
         run(ctl)
     end = read_log(p).first("end")
     assert end is not None and end["reason"] == "crashed: RuntimeError: the radio caught fire"
+
+
+def test_a_log_starts_with_its_start_record(tmp_path):
+    p = tmp_path / "headless.jsonl"
+    p.write_text('{"type":"fixes","wall_t":1,"received":0,"accepted":0,"dropped":{}}\n')
+    with pytest.raises(InputError, match="line 1: no 'start' record first"):
+        read_log(p)
