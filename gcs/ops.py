@@ -196,12 +196,7 @@ async def preflight_vehicle(link: UavLink, fleet: Fleet, wait_s: float = 8.0) ->
     rep.checks.append(
         Check("autopilot", True, f"{link.autopilot}" + ("" if want_ap == "auto" else f" (fleet file: {want_ap})"))
     )
-    # First everything a verdict needs (battery, home), then a short grace for health/pre-arm to settle:
-    # a vehicle that is simply not ready must not hold the crew up for the whole wait.
-    t0 = time.monotonic()
-    await link.wait_for(lambda t: math.isfinite(t.battery_pct) and math.isfinite(t.home_lat), wait_s)
-    grace = max(0.0, min(HEALTH_GRACE_S, wait_s - (time.monotonic() - t0)))
-    await link.wait_for(lambda t: t.health_ok and t.armable, grace)
+    await _wait_for_telemetry(link, wait_s)
     tel = link.tel
     rep.checks.append(
         Check(
@@ -210,51 +205,75 @@ async def preflight_vehicle(link: UavLink, fleet: Fleet, wait_s: float = 8.0) ->
             "global position and home ok" if tel.health_ok else "global position or home position not ok",
         )
     )
-    if math.isfinite(tel.gps_at):
-        fix, sats = tel.gps_fix, tel.gps_satellites
-        ok = fix >= 3 and sats >= MIN_SATELLITES
-        rep.checks.append(
-            Check(
-                "gps",
-                ok,
-                f"{tel.gps_fix_name}, {sats} satellites" + ("" if ok else f" (need 3D fix and >= {MIN_SATELLITES})"),
-            )
-        )
-    else:
-        rep.checks.append(Check("gps", False, "no GPS_RAW_INT report"))
-    if math.isfinite(tel.home_lat):
-        off = float(distance_m(tel.home_lat, tel.home_lon, link.cfg.home.lat, link.cfg.home.lon))
-        inside = bool(fleet.geofence.fence().contains(tel.home_lat, tel.home_lon))
-        ok = inside and off <= HOME_TOLERANCE_M
-        why = f"{tel.home_lat:.6f},{tel.home_lon:.6f}, {off:.0f} m from the fleet file's home"
-        if not inside:
-            why += ", OUTSIDE the geofence"
-        elif off > HOME_TOLERANCE_M:
-            why += f" (> {HOME_TOLERANCE_M:g} m: wrong vehicle on this link?)"
-        rep.checks.append(Check("home", ok, why))
-    else:
-        rep.checks.append(Check("home", False, "no home position reported"))
-    if math.isfinite(tel.battery_pct):
-        ok = tel.battery_pct >= fleet.battery.min_start_pct
-        rep.checks.append(
-            Check(
-                "battery",
-                ok,
-                f"{tel.battery_pct:.0f}%" + ("" if ok else f" < min_start_pct {fleet.battery.min_start_pct:g}%"),
-            )
-        )
-    else:
-        rep.checks.append(Check("battery", False, "no battery report"))
+    rep.checks.append(_gps_check(link))
+    rep.checks.append(_home_check(link, fleet))
+    rep.checks.append(_battery_check(link, fleet))
     rep.checks.append(await fence_on_board(link, fleet))
-    last = _last_text(link)
-    rep.checks.append(
-        Check(
-            "armable",
-            tel.armable,
-            "pre-arm checks pass" if tel.armable else "not armable" + (f" (last message: {last})" if last else ""),
-        )
-    )
+    rep.checks.append(_armable_check(link))
     return rep
+
+
+async def _wait_for_telemetry(link: UavLink, wait_s: float) -> None:
+    """First everything a verdict needs (battery, home), then a short grace for health/pre-arm to settle:
+    a vehicle that is simply not ready must not hold the crew up for the whole wait."""
+    t0 = time.monotonic()
+    await link.wait_for(lambda t: math.isfinite(t.battery_pct) and math.isfinite(t.home_lat), wait_s)
+    grace = max(0.0, min(HEALTH_GRACE_S, wait_s - (time.monotonic() - t0)))
+    await link.wait_for(lambda t: t.health_ok and t.armable, grace)
+
+
+def _gps_check(link: UavLink) -> Check:
+    """A 3D fix with enough satellites, from the last GPS_RAW_INT."""
+    tel = link.tel
+    if not math.isfinite(tel.gps_at):
+        return Check("gps", False, "no GPS_RAW_INT report")
+    fix, sats = tel.gps_fix, tel.gps_satellites
+    ok = fix >= 3 and sats >= MIN_SATELLITES
+    return Check(
+        "gps",
+        ok,
+        f"{tel.gps_fix_name}, {sats} satellites" + ("" if ok else f" (need 3D fix and >= {MIN_SATELLITES})"),
+    )
+
+
+def _home_check(link: UavLink, fleet: Fleet) -> Check:
+    """Reported home inside the geofence and near the fleet file's home (else: wrong vehicle on the link?)."""
+    tel = link.tel
+    if not math.isfinite(tel.home_lat):
+        return Check("home", False, "no home position reported")
+    off = float(distance_m(tel.home_lat, tel.home_lon, link.cfg.home.lat, link.cfg.home.lon))
+    inside = bool(fleet.geofence.fence().contains(tel.home_lat, tel.home_lon))
+    ok = inside and off <= HOME_TOLERANCE_M
+    why = f"{tel.home_lat:.6f},{tel.home_lon:.6f}, {off:.0f} m from the fleet file's home"
+    if not inside:
+        why += ", OUTSIDE the geofence"
+    elif off > HOME_TOLERANCE_M:
+        why += f" (> {HOME_TOLERANCE_M:g} m: wrong vehicle on this link?)"
+    return Check("home", ok, why)
+
+
+def _battery_check(link: UavLink, fleet: Fleet) -> Check:
+    """Enough charge to start, per the fleet file's min_start_pct."""
+    tel = link.tel
+    if not math.isfinite(tel.battery_pct):
+        return Check("battery", False, "no battery report")
+    ok = tel.battery_pct >= fleet.battery.min_start_pct
+    return Check(
+        "battery",
+        ok,
+        f"{tel.battery_pct:.0f}%" + ("" if ok else f" < min_start_pct {fleet.battery.min_start_pct:g}%"),
+    )
+
+
+def _armable_check(link: UavLink) -> Check:
+    """Pre-arm verdict, with the vehicle's last status text when it is not armable."""
+    armable = link.tel.armable
+    last = _last_text(link)
+    return Check(
+        "armable",
+        armable,
+        "pre-arm checks pass" if armable else "not armable" + (f" (last message: {last})" if last else ""),
+    )
 
 
 def _last_text(link: UavLink) -> str:
