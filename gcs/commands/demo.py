@@ -7,9 +7,14 @@ import asyncio
 import json
 import sys
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gcs.ui.server import add_arguments as add_ui_arguments
+
+if TYPE_CHECKING:
+    from gcs.config import Fleet
+    from gcs.fly.demo import FlightResult
+    from gcs.fly.report import Report
 
 EPILOG = """examples:
   gcs demo
@@ -56,16 +61,13 @@ def main(args: argparse.Namespace) -> int:
     from gcs.errors import InputError
     from gcs.fly.demo import demo_feed, demo_fleet, fly_against_sitl, free_udp_ports
     from gcs.fly.log import FlightLog, read_log
-    from gcs.fly.report import build_report, format_report, plot_report
+    from gcs.fly.report import build_report, plot_report
     from gcs.fly.vehicle import quiet_mavsdk
     from gcs.textio import PLOT_SUFFIXES, output_path
     from gcs.ui.live import live_view
     from gcs.ui.server import ui_options
 
-    if not 1 <= args.vehicles <= 50:
-        raise InputError(f"--vehicles: 1..50, got {args.vehicles}")
-    if args.periods < 1 or args.ues < 1 or not args.time_scale > 0:
-        raise InputError("--periods and --ues must be >= 1 and --time-scale > 0")
+    _check_sizes(args)
     ui = ui_options(args.ui, args.ui_token, args.tiles) if args.ui is not None else None
     output_path(args.log, "flight log")
     if args.plot:
@@ -80,12 +82,7 @@ def main(args: argparse.Namespace) -> int:
     log = FlightLog(args.log)
     t0 = time.monotonic()
     if not args.json:
-        print(
-            f"demo: {args.vehicles} simulated UAV-BSs, {args.ues} UEs, T = {fleet.period_s:g} s, lambda = {fleet.sample_interval_s:g} s, "
-            f"tau = {fleet.sample_window_s:g} s, {args.time_scale:g}x real time; connecting, preflight, takeoff ...",
-            file=sys.stderr,
-            flush=True,
-        )
+        _announce(args, fleet)
     flight = fly_against_sitl(
         fleet,
         feed,
@@ -106,6 +103,34 @@ def main(args: argparse.Namespace) -> int:
     rep = build_report(read_log(args.log))
     if args.plot:
         plot_report(rep, args.plot)
+    _print_result(args, fleet, rep, result, t0)
+    return 0 if result.summary.reason.endswith("done") else 1
+
+
+def _check_sizes(args: argparse.Namespace) -> None:
+    """Reject fleet/run sizes the demo cannot simulate, before anything is started."""
+    from gcs.errors import InputError
+
+    if not 1 <= args.vehicles <= 50:
+        raise InputError(f"--vehicles: 1..50, got {args.vehicles}")
+    if args.periods < 1 or args.ues < 1 or not args.time_scale > 0:
+        raise InputError("--periods and --ues must be >= 1 and --time-scale > 0")
+
+
+def _announce(args: argparse.Namespace, fleet: Fleet) -> None:
+    """Say on stderr what is about to fly: connecting and takeoff take a while."""
+    print(
+        f"demo: {args.vehicles} simulated UAV-BSs, {args.ues} UEs, T = {fleet.period_s:g} s, lambda = {fleet.sample_interval_s:g} s, "
+        f"tau = {fleet.sample_window_s:g} s, {args.time_scale:g}x real time; connecting, preflight, takeoff ...",
+        file=sys.stderr,
+        flush=True,
+    )
+
+
+def _print_result(args: argparse.Namespace, fleet: Fleet, rep: Report, result: FlightResult, t0: float) -> None:
+    """The report (as JSON or a table), then where the log and plot went and what the vehicles did on exit."""
+    from gcs.fly.report import format_report
+
     if args.json:
         print(json.dumps({"report": rep.to_dict()}, separators=(",", ":")))
     else:
@@ -124,4 +149,3 @@ def main(args: argparse.Namespace) -> int:
             " What prediction buys, measured over many crowds and periods (and where it loses): gcs bench value,"
             " docs/value.md"
         )
-    return 0 if result.summary.reason.endswith("done") else 1
