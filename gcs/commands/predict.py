@@ -482,7 +482,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         formatter_class=_RAW,
     )
     ps = p.add_subparsers(dest="predict_cmd", metavar="ACTION", required=True)
+    _add_train(ps)
+    _add_eval(ps)
+    _add_plot(ps)
+    _add_search(ps)
+    _add_study(ps)
 
+
+def _add_train(ps: argparse._SubParsersAction) -> None:
+    """``gcs predict train``: fit one predictor kind and save it."""
     t = ps.add_parser(
         "train",
         help="fit a predictor and save it as .npz",
@@ -510,6 +518,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--out", required=True, help="model file to write (.npz)")
     t.set_defaults(func=cmd_train)
 
+
+def _add_eval(ps: argparse._SubParsersAction) -> None:
+    """``gcs predict eval``: one model against every baseline."""
     e = ps.add_parser(
         "eval",
         help="score a model and every baseline side by side",
@@ -528,6 +539,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     e.set_defaults(func=cmd_eval)
 
+
+def _add_plot(ps: argparse._SubParsersAction) -> None:
+    """``gcs predict plot``: PNG figures from a model or a study."""
     pl = ps.add_parser(
         "plot",
         help="write PNG figures (lon/lat vs step, track, error curves, size study)",
@@ -542,6 +556,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     pl.add_argument("--out-dir", default=".", help="folder for the PNG files")
     pl.set_defaults(func=cmd_plot)
 
+
+def _add_search(ps: argparse._SubParsersAction) -> None:
+    """``gcs predict search``: random hyper-parameter search."""
     s = ps.add_parser(
         "search",
         help="random hyper-parameter search on training users (inner user folds)",
@@ -555,6 +572,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--test-fraction", type=float, default=0.25)
     s.set_defaults(func=cmd_search)
 
+
+def _add_study(ps: argparse._SubParsersAction) -> None:
+    """``gcs predict study``: reservoir-size study (paper Figs. 7-8)."""
     st = ps.add_parser(
         "study",
         help="reservoir-size study and leave-users-out evaluation (paper Figs. 7-8)",
