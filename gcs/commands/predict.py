@@ -387,16 +387,12 @@ def cmd_search(args: argparse.Namespace) -> int:
 
 # --------------------------------------------------------------------------- study
 def cmd_study(args: argparse.Namespace) -> int:
-    from gcs.predict.esn import EchoStateNetwork
-    from gcs.predict.evaluate import default_baselines, evaluate_predictions, leave_users_out, user_folds
-
     try:
         sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
     except ValueError as err:
         raise InputError(f"--sizes {args.sizes!r}: expected comma-separated integers") from err
     w = _load(args, _users(args.users))
     params = _esn_params(args)
-    users = sorted(set(w.ue_id.tolist()))
     out: dict[str, Any] = {
         "sizes": sizes,
         "cv": args.cv,
@@ -405,70 +401,91 @@ def cmd_study(args: argparse.Namespace) -> int:
         "baselines": {},
         "params": params,
     }
-
-    def summary(m: dict, extra: dict | None = None) -> dict:
-        return {
-            "ade_m": m["ade_m"],
-            "fde_m": m["fde_m"],
-            "rmse_m": m["rmse_m"],
-            "rmse_deg": m["rmse_deg"],
-            "by_horizon": m["by_horizon"],
-            "by_speed": {
-                k: {kk: v[kk] for kk in ("windows", "ade_m", "fde_m", "rmse_m")} for k, v in m["by_speed"].items()
-            },
-            "by_user": m.get("by_user", {}),
-            **(extra or {}),
-        }
-
     if args.cv == "split":
-        tr, te, tr_u, te_u = _split(w, args, "users")
-        out["train_users"], out["test_users"] = tr_u, te_u
-        preds = {}
-        for name, b in default_baselines(args.horizon).items():
-            preds[name] = b.fit(tr.X_m, tr.Y_m).predict(te.X_m)
-        res = evaluate_predictions(preds, te)
-        out["baselines"] = {k: summary(v) for k, v in res["models"].items()}
-        out["test_windows"] = len(te)
-        for n in sizes:
-            m = EchoStateNetwork(**{**params, "n_reservoir": n})
-            t0 = time.perf_counter()
-            m.fit(tr.X_m, tr.Y_m, progress=not args.json)
-            t1 = time.perf_counter()
-            p = m.predict(te.X_m)
-            t2 = time.perf_counter()
-            r = evaluate_predictions({"esn": p}, te)["models"]["esn"]
-            out["esn"][str(n)] = summary(r, {"fit_s": t1 - t0, "predict_s": t2 - t1})
-            print(
-                f"N_x={n}: ADE {r['ade_m']:.1f} m, RMSE {r['rmse_deg']:.5f} deg, fit {t1 - t0:.1f} s", file=sys.stderr
-            )
+        _study_split(args, w, sizes, params, out)
     else:
-        folds = user_folds(users, None if args.cv == "loo" else int(args.cv))
-        out["folds"] = folds
-        for n in sizes:
-
-            def make(n=n):
-                d = default_baselines(args.horizon) if not out["baselines"] else {}
-                d["esn"] = EchoStateNetwork(**{**params, "n_reservoir": n})
-                return d
-
-            t0 = time.perf_counter()
-            res = leave_users_out(make, w, folds, progress=not args.json)
-            if not out["baselines"]:
-                out["baselines"] = {k: summary(v) for k, v in res["models"].items() if k != "esn"}
-            out["esn"][str(n)] = summary(res["models"]["esn"], {"cv_s": time.perf_counter() - t0})
-            print(f"N_x={n}: ADE {res['models']['esn']['ade_m']:.1f} m", file=sys.stderr)
+        _study_folds(args, w, sizes, params, out)
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"{'model':10s} {'ADE m':>8s} {'FDE m':>8s} {'RMSE deg':>9s} {'slow ADE':>9s} {'fast ADE':>9s}")
-        rows = [(f"esn {n}", out["esn"][str(n)]) for n in sizes] + list(out["baselines"].items())
-        for name, m in rows:
-            bs = m["by_speed"]
-            print(
-                f"{name:10s} {m['ade_m']:8.1f} {m['fde_m']:8.1f} {m['rmse_deg']:9.5f} "
-                f"{bs.get('slow', {}).get('ade_m', float('nan')):9.1f} {bs.get('fast', {}).get('ade_m', float('nan')):9.1f}"
-            )
+        _print_study(out, sizes)
     return 0
+
+
+def _study_summary(m: dict, extra: dict | None = None) -> dict:
+    """The parts of one model's metrics a study keeps (by-speed rows trimmed to the headline errors)."""
+    return {
+        "ade_m": m["ade_m"],
+        "fde_m": m["fde_m"],
+        "rmse_m": m["rmse_m"],
+        "rmse_deg": m["rmse_deg"],
+        "by_horizon": m["by_horizon"],
+        "by_speed": {
+            k: {kk: v[kk] for kk in ("windows", "ade_m", "fde_m", "rmse_m")} for k, v in m["by_speed"].items()
+        },
+        "by_user": m.get("by_user", {}),
+        **(extra or {}),
+    }
+
+
+def _study_split(args: argparse.Namespace, w, sizes: list[int], params: dict[str, Any], out: dict[str, Any]) -> None:
+    """One 75/25 user split: baselines once, then an ESN per reservoir size, timed; fills ``out``."""
+    from gcs.predict.esn import EchoStateNetwork
+    from gcs.predict.evaluate import default_baselines, evaluate_predictions
+
+    tr, te, tr_u, te_u = _split(w, args, "users")
+    out["train_users"], out["test_users"] = tr_u, te_u
+    preds = {}
+    for name, b in default_baselines(args.horizon).items():
+        preds[name] = b.fit(tr.X_m, tr.Y_m).predict(te.X_m)
+    res = evaluate_predictions(preds, te)
+    out["baselines"] = {k: _study_summary(v) for k, v in res["models"].items()}
+    out["test_windows"] = len(te)
+    for n in sizes:
+        m = EchoStateNetwork(**{**params, "n_reservoir": n})
+        t0 = time.perf_counter()
+        m.fit(tr.X_m, tr.Y_m, progress=not args.json)
+        t1 = time.perf_counter()
+        p = m.predict(te.X_m)
+        t2 = time.perf_counter()
+        r = evaluate_predictions({"esn": p}, te)["models"]["esn"]
+        out["esn"][str(n)] = _study_summary(r, {"fit_s": t1 - t0, "predict_s": t2 - t1})
+        print(f"N_x={n}: ADE {r['ade_m']:.1f} m, RMSE {r['rmse_deg']:.5f} deg, fit {t1 - t0:.1f} s", file=sys.stderr)
+
+
+def _study_folds(args: argparse.Namespace, w, sizes: list[int], params: dict[str, Any], out: dict[str, Any]) -> None:
+    """Leave-users-out (``--cv loo`` or K folds): baselines in the first size's pass only; fills ``out``."""
+    from gcs.predict.esn import EchoStateNetwork
+    from gcs.predict.evaluate import default_baselines, leave_users_out, user_folds
+
+    users = sorted(set(w.ue_id.tolist()))
+    folds = user_folds(users, None if args.cv == "loo" else int(args.cv))
+    out["folds"] = folds
+    for n in sizes:
+
+        def make(n=n):
+            d = default_baselines(args.horizon) if not out["baselines"] else {}
+            d["esn"] = EchoStateNetwork(**{**params, "n_reservoir": n})
+            return d
+
+        t0 = time.perf_counter()
+        res = leave_users_out(make, w, folds, progress=not args.json)
+        if not out["baselines"]:
+            out["baselines"] = {k: _study_summary(v) for k, v in res["models"].items() if k != "esn"}
+        out["esn"][str(n)] = _study_summary(res["models"]["esn"], {"cv_s": time.perf_counter() - t0})
+        print(f"N_x={n}: ADE {res['models']['esn']['ade_m']:.1f} m", file=sys.stderr)
+
+
+def _print_study(out: dict[str, Any], sizes: list[int]) -> None:
+    """The study as a table: one row per reservoir size, then the baselines."""
+    print(f"{'model':10s} {'ADE m':>8s} {'FDE m':>8s} {'RMSE deg':>9s} {'slow ADE':>9s} {'fast ADE':>9s}")
+    rows = [(f"esn {n}", out["esn"][str(n)]) for n in sizes] + list(out["baselines"].items())
+    for name, m in rows:
+        bs = m["by_speed"]
+        print(
+            f"{name:10s} {m['ade_m']:8.1f} {m['fde_m']:8.1f} {m['rmse_deg']:9.5f} "
+            f"{bs.get('slow', {}).get('ade_m', float('nan')):9.1f} {bs.get('fast', {}).get('ade_m', float('nan')):9.1f}"
+        )
 
 
 def register(sub: argparse._SubParsersAction) -> None:
