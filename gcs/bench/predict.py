@@ -14,11 +14,14 @@ import argparse
 import json
 import sys
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from gcs.errors import InputError
+
+if TYPE_CHECKING:
+    from gcs.predict.esn import EchoStateNetwork
 
 
 def _timed(fn, *a, **k) -> tuple[Any, float]:
@@ -106,29 +109,16 @@ def _streaming(model, n_ues: int, warm_steps: int, reps: int, seed: int) -> dict
 
 
 def cmd_bench_predict(args: argparse.Namespace) -> int:
-    from gcs.data.sources import load_windows
-    from gcs.data.windows import split_users
     from gcs.predict.baselines import ConstantVelocity
     from gcs.predict.esn import EchoStateNetwork
     from gcs.predict.metrics import ade_m
 
-    w, summary = load_windows(args.data, stride=args.stride)
-    tr_u, te_u = split_users(sorted(set(w.ue_id.tolist())), 0.25, args.seed)
-    rng = np.random.default_rng(args.seed)
-    tr_idx = rng.permutation(np.flatnonzero(np.isin(w.ue_id, tr_u)))[: args.train_windows]
-    te_idx = rng.permutation(np.flatnonzero(np.isin(w.ue_id, te_u)))[: args.test_windows]
-    if tr_idx.size == 0 or te_idx.size == 0:
-        raise InputError(f"{args.data}: need windows from both training and test users")
-    Xtr, Ytr, Xte, Yte = w.X_m[tr_idx], w.Y_m[tr_idx], w.X_m[te_idx], w.Y_m[te_idx]
-    print(
-        f"{summary}; bench on {len(tr_idx)} train / {len(te_idx)} test windows, N_x={args.reservoir}", file=sys.stderr
-    )
-
+    Xtr, Ytr, Xte, Yte = _bench_windows(args)
     out: dict[str, Any] = {
         "data": args.data,
         "n_reservoir": args.reservoir,
-        "train_windows": int(tr_idx.size),
-        "test_windows": int(te_idx.size),
+        "train_windows": int(len(Xtr)),
+        "test_windows": int(len(Xte)),
     }
     for dtype in ("float32", "float64"):
         m = EchoStateNetwork(n_reservoir=args.reservoir, seed=args.seed, dtype=dtype)
@@ -139,14 +129,7 @@ def cmd_bench_predict(args: argparse.Namespace) -> int:
             m64, pred64 = m, pred
     out["cv"] = {"ade_m": ade_m(ConstantVelocity(Ytr.shape[1]).predict(Xte), Yte)}
     print("running reservoirpy on the same reservoir and data ...", file=sys.stderr)
-    rp = _reservoirpy_side(m64, Xtr, Ytr, Xte, Yte, args.workers)
-    if "missing" not in rp:
-        x64, _, _ = m64.run(Xte)
-        rp_pred, rp_states = rp.pop("pred"), rp.pop("states")
-        rp["ade_m"] = ade_m(rp_pred, Yte)
-        rp["state_max_abs_diff"] = float(np.abs(rp_states - x64).max())
-        rp["prediction_max_abs_diff_m"] = float(np.abs(rp_pred - pred64).max())
-    out["reservoirpy"] = rp
+    out["reservoirpy"] = _reservoirpy_row(m64, pred64, Xtr, Ytr, Xte, Yte, args.workers)
     print(f"streaming: {args.ues} UEs, N_x={args.stream_reservoir} ...", file=sys.stderr)
     sm = EchoStateNetwork(n_reservoir=args.stream_reservoir, seed=args.seed).fit(Xtr, Ytr)
     out["streaming_esn"] = {
@@ -158,6 +141,53 @@ def cmd_bench_predict(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(out))
         return 0
+    _print_bench(args, out, Ytr.shape[1])
+    return 0
+
+
+def _bench_windows(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Train windows from 75% of the users and test windows from the rest, each capped and shuffled by ``--seed``."""
+    from gcs.data.sources import load_windows
+    from gcs.data.windows import split_users
+
+    w, summary = load_windows(args.data, stride=args.stride)
+    tr_u, te_u = split_users(sorted(set(w.ue_id.tolist())), 0.25, args.seed)
+    rng = np.random.default_rng(args.seed)
+    tr_idx = rng.permutation(np.flatnonzero(np.isin(w.ue_id, tr_u)))[: args.train_windows]
+    te_idx = rng.permutation(np.flatnonzero(np.isin(w.ue_id, te_u)))[: args.test_windows]
+    if tr_idx.size == 0 or te_idx.size == 0:
+        raise InputError(f"{args.data}: need windows from both training and test users")
+    print(
+        f"{summary}; bench on {len(tr_idx)} train / {len(te_idx)} test windows, N_x={args.reservoir}", file=sys.stderr
+    )
+    return w.X_m[tr_idx], w.Y_m[tr_idx], w.X_m[te_idx], w.Y_m[te_idx]
+
+
+def _reservoirpy_row(
+    m64: EchoStateNetwork,
+    pred64: np.ndarray,
+    Xtr: np.ndarray,
+    Ytr: np.ndarray,
+    Xte: np.ndarray,
+    Yte: np.ndarray,
+    workers: int,
+) -> dict[str, Any]:
+    """reservoirpy on our float64 reservoir, with how far its states and predictions are from ours."""
+    from gcs.predict.metrics import ade_m
+
+    rp = _reservoirpy_side(m64, Xtr, Ytr, Xte, Yte, workers)
+    if "missing" not in rp:
+        x64, _, _ = m64.run(Xte)
+        rp_pred, rp_states = rp.pop("pred"), rp.pop("states")
+        rp["ade_m"] = ade_m(rp_pred, Yte)
+        rp["state_max_abs_diff"] = float(np.abs(rp_states - x64).max())
+        rp["prediction_max_abs_diff_m"] = float(np.abs(rp_pred - pred64).max())
+    return rp
+
+
+def _print_bench(args: argparse.Namespace, out: dict[str, Any], horizon: int) -> None:
+    """The bench side by side: our ESN (both dtypes), reservoirpy and constant velocity, then streaming."""
+    rp = out["reservoirpy"]
     f32, f64 = out["ours_float32"], out["ours_float64"]
     print(
         f"\nESN N_x={args.reservoir}, {out['train_windows']} train / {out['test_windows']} test windows ({args.data})"
@@ -174,7 +204,7 @@ def cmd_bench_predict(args: argparse.Namespace) -> int:
         )
     print(f"{'constant velocity':28s} {'-':>8s} {'-':>10s} {out['cv']['ade_m']:8.1f}")
     se, sc = out["streaming_esn"], out["streaming_cv"]
-    print(f"\nstreaming, {se['n_ues']} UEs, one step + {Ytr.shape[1]}-step prediction for all (median of 5):")
+    print(f"\nstreaming, {se['n_ues']} UEs, one step + {horizon}-step prediction for all (median of 5):")
     print(
         f"  ESN N_x={se['n_reservoir']}: update {se['update_s'] * 1e3:.0f} ms + predict {se['predict_s'] * 1e3:.0f} ms = "
         f"{se['total_s'] * 1e3:.0f} ms (target < 1000 ms: {'met' if se['total_s'] < 1.0 else 'MISSED'})"
@@ -182,7 +212,6 @@ def cmd_bench_predict(args: argparse.Namespace) -> int:
     print(
         f"  constant velocity:  update {sc['update_s'] * 1e3:.0f} ms + predict {sc['predict_s'] * 1e3:.0f} ms = {sc['total_s'] * 1e3:.0f} ms"
     )
-    return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
