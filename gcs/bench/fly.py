@@ -22,10 +22,16 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
 
 import yaml
+
+if TYPE_CHECKING:
+    from gcs.config import Fleet
+    from gcs.fly.controller import RunSummary
+    from gcs.fly.log import FlightLog
 
 EPILOG = """examples:
   gcs bench fly
@@ -92,12 +98,42 @@ def grid_homes(data: dict, spacing_m: float, per_row: int = 25) -> None:
 
 
 def _one(n: int, periods: int, scale: float, workdir: Path, links: str = "own", ui: bool = False) -> dict:
-    from gcs.config import parse_fleet
-    from gcs.errors import InfeasibleError
-    from gcs.fly.controller import Controller, LiveFleet, RunOptions, default_executor_threads
-    from gcs.fly.demo import demo_feed, demo_fleet_dict, free_udp_ports
     from gcs.fly.log import FlightLog
-    from gcs.fly.vehicle import MAVSDK_EVENTS
+
+    fleet, path = _bench_fleet(n, scale, workdir, links)
+    sim = subprocess.Popen(
+        [sys.executable, "-c", SITL_MAIN, str(path), str(scale), str(sim_tick_hz(n))],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        time.sleep(1.0)
+        log = FlightLog(workdir / f"flight-{n}{'-ui' if ui else ''}.jsonl")
+        run = _measured_flight(fleet, log, n, periods, scale, ui)
+    finally:
+        sim.terminate()
+        try:
+            sim.wait(10)
+        except subprocess.TimeoutExpired:
+            sim.kill()
+    recs = log.records
+    pre = next(r for r in recs if r["type"] == "preflight")["vehicles"]
+    if run.summary is None:
+        return {
+            "vehicles": n,
+            "links": links,
+            "ready": 0,
+            "error": run.failure[:300],
+            "not_ready": {k: v.get("note") for k, v in pre.items()},
+            "wall_s": run.wall_s,
+        }
+    return _row(n, links, ui, recs, pre, run)
+
+
+def _bench_fleet(n: int, scale: float, workdir: Path, links: str) -> tuple[Fleet, Path]:
+    """The demo fleet of ``n`` vehicles on a tight grid, written to ``workdir`` for the SITL process."""
+    from gcs.config import parse_fleet
+    from gcs.fly.demo import demo_fleet_dict, free_udp_ports
 
     ports = free_udp_ports(n) if links == "own" else free_udp_ports(1) * n
     data = demo_fleet_dict(ports, ues=max(60, 10 * n), spacing_m=8.0)
@@ -107,72 +143,85 @@ def _one(n: int, periods: int, scale: float, workdir: Path, links: str = "own", 
     data["timeouts"]["connect_s"] = 30.0 + n
     path = workdir / f"fleet-{n}.yaml"
     path.write_text(yaml.safe_dump(data))
-    fleet = parse_fleet(data)
-    sim = subprocess.Popen(
-        [sys.executable, "-c", SITL_MAIN, str(path), str(scale), str(sim_tick_hz(n))],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    return parse_fleet(data), path
+
+
+@dataclass
+class _Flight:
+    """One measured flight: the controller's summary (None: nobody passed preflight) and what it cost."""
+
+    summary: RunSummary | None
+    failure: str
+    browsers: int
+    wall_s: float
+    cpu_s: float
+    channel_errors: int
+    dropped_callbacks: int
+
+
+def _measured_flight(fleet: Fleet, log: FlightLog, n: int, periods: int, scale: float, ui: bool) -> _Flight:
+    """Fly ``periods`` periods against the running SITL, timing wall clock, CPU and MAVSDK errors."""
+    from gcs.errors import InfeasibleError
+    from gcs.fly.controller import Controller, LiveFleet, RunOptions, default_executor_threads
+    from gcs.fly.demo import demo_feed
+    from gcs.fly.vehicle import MAVSDK_EVENTS
+
+    browsers = 0
+
+    async def go() -> RunSummary:
+        from concurrent.futures import ThreadPoolExecutor
+
+        asyncio.get_running_loop().set_default_executor(ThreadPoolExecutor(default_executor_threads(n)))
+        ctl = Controller(
+            fleet,
+            demo_feed(fleet, periods, scale),
+            LiveFleet(fleet, log),
+            log,
+            RunOptions(periods=periods, handle_signals=False),
+        )
+        if not ui:
+            return await ctl.run()
+        from gcs.ui.live import watched_by_browser
+
+        nonlocal browsers
+        async with watched_by_browser(log) as hub:
+            summary = await ctl.run()
+            browsers = hub.subscribers
+        return summary
+
+    t0, cpu0, channel0 = time.monotonic(), time.process_time(), MAVSDK_EVENTS["channel"]
+    dropped0 = MAVSDK_EVENTS["dropped_callbacks"]
+    failure = ""
+    s: RunSummary | None
     try:
-        time.sleep(1.0)
-        log = FlightLog(workdir / f"flight-{n}{'-ui' if ui else ''}.jsonl")
-        browsers = 0
+        s = asyncio.run(go())
+    except InfeasibleError as err:  # nobody passed preflight: a result of this size, not the end of the bench
+        failure = str(err)
+        s = None
+    wall, cpu = time.monotonic() - t0, time.process_time() - cpu0
+    return _Flight(
+        s,
+        failure,
+        browsers,
+        wall,
+        cpu,
+        MAVSDK_EVENTS["channel"] - channel0,
+        MAVSDK_EVENTS["dropped_callbacks"] - dropped0,
+    )
 
-        async def go():
-            from concurrent.futures import ThreadPoolExecutor
 
-            asyncio.get_running_loop().set_default_executor(ThreadPoolExecutor(default_executor_threads(n)))
-            ctl = Controller(
-                fleet,
-                demo_feed(fleet, periods, scale),
-                LiveFleet(fleet, log),
-                log,
-                RunOptions(periods=periods, handle_signals=False),
-            )
-            if not ui:
-                return await ctl.run()
-            from gcs.ui.live import watched_by_browser
-
-            nonlocal browsers
-            async with watched_by_browser(log) as hub:
-                summary = await ctl.run()
-                browsers = hub.subscribers
-            return summary
-
-        t0, cpu0, channel0 = time.monotonic(), time.process_time(), MAVSDK_EVENTS["channel"]
-        dropped0 = MAVSDK_EVENTS["dropped_callbacks"]
-        try:
-            s = asyncio.run(go())
-        except InfeasibleError as err:  # nobody passed preflight: a result of this size, not the end of the bench
-            failure = str(err)
-            s = None
-        wall, cpu = time.monotonic() - t0, time.process_time() - cpu0
-        channel_errors = MAVSDK_EVENTS["channel"] - channel0
-        dropped = MAVSDK_EVENTS["dropped_callbacks"] - dropped0
-    finally:
-        sim.terminate()
-        try:
-            sim.wait(10)
-        except subprocess.TimeoutExpired:
-            sim.kill()
-    recs = log.records
-    pre = next(r for r in recs if r["type"] == "preflight")["vehicles"]
-    if s is None:
-        return {
-            "vehicles": n,
-            "links": links,
-            "ready": 0,
-            "error": failure[:300],
-            "not_ready": {k: v.get("note") for k, v in pre.items()},
-            "wall_s": wall,
-        }
+def _row(n: int, links: str, ui: bool, recs: list[dict], pre: dict, run: _Flight) -> dict:
+    """The bench's row for one fleet size, from the flight log's records and the measured flight."""
+    s = run.summary
+    assert s is not None
     cmds = [r for r in recs if r["type"] == "command" and r["cmd"] == "reposition"]
     ack = [r["latency_ms"] for r in cmds if r.get("latency_ms") is not None]
     lat = s.tick_latency_s
     plan = s.plan_time_s[1:] if len(s.plan_time_s) > 1 else s.plan_time_s  # periods with a boundary fix
+    wall = run.wall_s
     return {
         "vehicles": n,
-        "ui": f"on, {browsers} browser(s)" if ui else "off",
+        "ui": f"on, {run.browsers} browser(s)" if ui else "off",
         "ready": sum(1 for v in pre.values() if v.get("ok")),
         "periods": sum(1 for r in recs if r["type"] == "plan") - 1,
         "not_ready": {k: v.get("note") for k, v in pre.items() if not v.get("ok")},
@@ -185,10 +234,10 @@ def _one(n: int, periods: int, scale: float, workdir: Path, links: str = "own", 
         "ack_ms_max": max(ack) if ack else None,
         "wall_s": wall,
         "links": links,
-        "service_cpu_pct": 100.0 * cpu / wall if wall > 0 else None,
+        "service_cpu_pct": 100.0 * run.cpu_s / wall if wall > 0 else None,
         "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-        "channel_errors": channel_errors,
-        "dropped_callbacks": dropped,
+        "channel_errors": run.channel_errors,
+        "dropped_callbacks": run.dropped_callbacks,
     }
 
 
