@@ -70,28 +70,10 @@ def _cpu_s(pid: int) -> float:
 
 
 async def _measure(n: int, window_s: float, rates: str = "normal") -> dict:
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
     base = _free_base(n)
-    sim = subprocess.Popen(  # noqa: ASYNC220 - started once, before any await that matters
-        [
-            sys.executable,
-            "-m",
-            "gcs.cli",
-            "sim",
-            "--count",
-            str(n),
-            "--base-port",
-            str(base),
-            "--spread",
-            "3",
-            "--rates",
-            rates,
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    sim = _start_sim(n, base, rates)
     instances: list = []
     plugins: list = []
     tasks: list[asyncio.Task] = []
@@ -109,47 +91,17 @@ async def _measure(n: int, window_s: float, rates: str = "normal") -> dict:
     }
     try:
         t0 = time.monotonic()
-        for i in range(n):
-            m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-            await m.add_any_connection(f"udpin://127.0.0.1:{base + i}")
-            instances.append(m)
-        systems = await asyncio.gather(*(m.first_autopilot(timeout_s=60) for m in instances))
+        systems = await _connect(instances, base, n)
         if any(s is None for s in systems):
             return out
         tels = [TelemetryAsync(s) for s in systems]
         plugins.extend(tels)
-
-        async def healthy(t) -> None:
-            async for ok in t.subscribe_health_all_ok():
-                if ok:
-                    return
-
-        await asyncio.wait_for(asyncio.gather(*(healthy(t) for t in tels)), 60)
+        await asyncio.wait_for(asyncio.gather(*(_healthy(t) for t in tels)), 60)
         out["connect_s"] = round(time.monotonic() - t0, 2)
         await asyncio.sleep(2.0)  # settle
         counts = [0] * n
         bad = [False] * n
-
-        async def count_pos(i: int, t) -> None:
-            async for _ in t.subscribe_position():
-                counts[i] += 1
-
-        async def watch_health(i: int, t) -> None:
-            async for ok in t.subscribe_health_all_ok():
-                if not ok:
-                    bad[i] = True
-
-        async def watch_link(i: int, s) -> None:
-            async for c in s.is_connected_state():
-                if not c:
-                    bad[i] = True
-
-        for i, (t, s) in enumerate(zip(tels, systems)):
-            tasks += [
-                asyncio.ensure_future(count_pos(i, t)),
-                asyncio.ensure_future(watch_health(i, t)),
-                asyncio.ensure_future(watch_link(i, s)),
-            ]
+        tasks += _watchers(tels, systems, counts, bad)
         cpu0, g0, w0 = _cpu_s(sim.pid), time.process_time(), time.monotonic()
         await asyncio.sleep(window_s)
         cpu1, g1, w1 = _cpu_s(sim.pid), time.process_time(), time.monotonic()
@@ -166,18 +118,89 @@ async def _measure(n: int, window_s: float, rates: str = "normal") -> dict:
         )
         return out
     finally:
-        for t in tasks:
-            t.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)
-        for p in plugins:
-            p.destroy()
-        for m in instances:
-            m.destroy()
-        sim.send_signal(signal.SIGINT)
-        try:
-            sim.wait(10)
-        except subprocess.TimeoutExpired:
-            sim.kill()
+        await _teardown(sim, tasks, plugins, instances)
+
+
+def _start_sim(n: int, base: int, rates: str) -> subprocess.Popen:
+    """``gcs sim`` with ``n`` vehicles on ports from ``base``, in its own process so its CPU is measured alone."""
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "gcs.cli",
+            "sim",
+            "--count",
+            str(n),
+            "--base-port",
+            str(base),
+            "--spread",
+            "3",
+            "--rates",
+            rates,
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+
+
+async def _connect(instances: list, base: int, n: int) -> list:
+    """One ground-station MAVSDK per vehicle (appended to ``instances`` for teardown); their autopilots or None."""
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+
+    for i in range(n):
+        m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        await m.add_any_connection(f"udpin://127.0.0.1:{base + i}")
+        instances.append(m)
+    return list(await asyncio.gather(*(m.first_autopilot(timeout_s=60) for m in instances)))
+
+
+async def _healthy(t) -> None:
+    async for ok in t.subscribe_health_all_ok():
+        if ok:
+            return
+
+
+def _watchers(tels: list, systems: list, counts: list[int], bad: list[bool]) -> list[asyncio.Task]:
+    """Tasks that count each vehicle's position reports and flag it in ``bad`` on lost health or link."""
+
+    async def count_pos(i: int, t) -> None:
+        async for _ in t.subscribe_position():
+            counts[i] += 1
+
+    async def watch_health(i: int, t) -> None:
+        async for ok in t.subscribe_health_all_ok():
+            if not ok:
+                bad[i] = True
+
+    async def watch_link(i: int, s) -> None:
+        async for c in s.is_connected_state():
+            if not c:
+                bad[i] = True
+
+    tasks: list[asyncio.Task] = []
+    for i, (t, s) in enumerate(zip(tels, systems)):
+        tasks += [
+            asyncio.ensure_future(count_pos(i, t)),
+            asyncio.ensure_future(watch_health(i, t)),
+            asyncio.ensure_future(watch_link(i, s)),
+        ]
+    return tasks
+
+
+async def _teardown(sim: subprocess.Popen, tasks: list[asyncio.Task], plugins: list, instances: list) -> None:
+    """Stop the watchers, release MAVSDK, then stop the simulator (SIGINT, then kill after 10 s)."""
+    for t in tasks:
+        t.cancel()
+    await asyncio.gather(*tasks, return_exceptions=True)
+    for p in plugins:
+        p.destroy()
+    for m in instances:
+        m.destroy()
+    sim.send_signal(signal.SIGINT)
+    try:
+        sim.wait(10)
+    except subprocess.TimeoutExpired:
+        sim.kill()
 
 
 def run(args: argparse.Namespace) -> int:
