@@ -35,7 +35,7 @@ from gcs.errors import InfeasibleError, InputError
 from gcs.fence import Fence
 from gcs.geo import distance_m, pairwise_distance_m
 
-from .assign import solve_assignment
+from .assign import Assignment, solve_assignment
 from .cluster import UEClusterer
 from .feasibility import battery_check
 from .placement import DensityAwarePlacement, sample_weights, serve_over_time
@@ -309,13 +309,7 @@ def plan_period(
     (more UAVs than distinct UE positions, battery) are in ``Plan.unassigned`` with the reason in
     ``Plan.notes``. Raises :class:`InfeasibleError` only when there is no UAV at all.
     """
-    if cost not in COSTS:
-        raise InputError(f"cost: unknown cost {cost!r}; expected one of {', '.join(COSTS)}")
-    if len(uavs) == 0:
-        raise InfeasibleError("no available UAV-BS to plan for")
-    ids = [u.id for u in uavs]
-    if len(set(ids)) != len(ids):
-        raise InputError(f"duplicate UAV ids in the planner input: {ids}")
+    ids = _check_request(uavs, cost)
     notes: list[str] = []
     ue = _clean_ues(ue_latlon, notes)
     w = sample_weights(weights, ue.shape[1])
@@ -331,30 +325,9 @@ def plan_period(
     tgt_ll = _fence_targets(fence.local.points_latlon(centres), fence, notes)
     legs = _legs(uavs, tgt_ll, airframes, fleet, fence, notes)
     res = solve_assignment(legs.dist if cost == "distance" else legs.energy, legs.allowed, partial=True)
-    # 7: fleet-wide coverage, capacity-capped at every sample, by the targets someone actually flies to.
-    flown = np.asarray(res.cols, dtype=int)
-    tgt_xy = fence.local.points_xy(tgt_ll[:, 0], tgt_ll[:, 1])
-    per_flown, coverage = serve_over_time(xy, tgt_xy[flown], radius, fleet.placement.capacity_users, w)
-    served = np.zeros(len(tgt_ll))
-    served[flown] = per_flown
-    sizes = np.bincount(labels, minlength=len(tgt_ll))
-    targets = tuple(
-        Target(float(tgt_ll[j, 0]), float(tgt_ll[j, 1]), radius, int(round(served[j])), int(sizes[j]))
-        for j in range(len(tgt_ll))
-    )
-    pairs = tuple(
-        sorted(
-            (
-                Pair(ids[i], int(j), float(legs.dist[i, j]), float(legs.energy[i, j]))
-                for i, j in zip(res.rows, res.cols)
-            ),
-            key=lambda p: ids.index(p.uav),
-        )
-    )
-    empty = [int(j) for j in res.unmatched_cols]
-    if empty:
-        notes.append(f"target(s) {', '.join(map(str, empty))} have no UAV-BS able to take them (they serve no UE)")
-    notes += [f"{ids[i]}: no target left for it" for i in res.unmatched_rows if legs.allowed[i].any()]
+    targets, coverage = _targets(xy, w, tgt_ll, labels, res.cols, fleet, fence, radius)
+    pairs = _pairs(ids, res, legs)
+    _note_unmatched(ids, res, legs, notes)
     return Plan(
         targets=targets,
         pairs=pairs,
@@ -364,3 +337,65 @@ def plan_period(
         unassigned=tuple(ids[i] for i in res.unmatched_rows),
         notes=tuple(notes),
     )
+
+
+def _check_request(uavs: Sequence[UavState], cost: str) -> list[str]:
+    """The UAV ids, once the request is known to be plannable: a known cost, some UAVs, no id twice
+    (pairs and notes name UAVs by id, so a duplicate would make them ambiguous)."""
+    if cost not in COSTS:
+        raise InputError(f"cost: unknown cost {cost!r}; expected one of {', '.join(COSTS)}")
+    if len(uavs) == 0:
+        raise InfeasibleError("no available UAV-BS to plan for")
+    ids = [u.id for u in uavs]
+    if len(set(ids)) != len(ids):
+        raise InputError(f"duplicate UAV ids in the planner input: {ids}")
+    return ids
+
+
+def _targets(
+    xy: NDArray[np.float64],
+    w: NDArray[np.float64],
+    tgt_ll: NDArray[np.float64],
+    labels: NDArray[np.int_],
+    flown_cols: NDArray[np.int_],
+    fleet: Fleet,
+    fence: Fence,
+    radius: float,
+) -> tuple[tuple[Target, ...], float]:
+    """Step 7: the targets with the UEs each serves, and the fleet coverage ratio.
+
+    Fleet-wide, capacity-capped at every sample, by the targets someone actually flies to
+    (``flown_cols``): a target nobody can reach serves no one.
+    """
+    flown = np.asarray(flown_cols, dtype=int)
+    tgt_xy = fence.local.points_xy(tgt_ll[:, 0], tgt_ll[:, 1])
+    per_flown, coverage = serve_over_time(xy, tgt_xy[flown], radius, fleet.placement.capacity_users, w)
+    served = np.zeros(len(tgt_ll))
+    served[flown] = per_flown
+    sizes = np.bincount(labels, minlength=len(tgt_ll))
+    targets = tuple(
+        Target(float(tgt_ll[j, 0]), float(tgt_ll[j, 1]), radius, int(round(served[j])), int(sizes[j]))
+        for j in range(len(tgt_ll))
+    )
+    return targets, coverage
+
+
+def _pairs(ids: Sequence[str], res: Assignment, legs: _Legs) -> tuple[Pair, ...]:
+    """The matched pairs in the order of ``ids`` (the caller's UAV order, so plans read the same each period)."""
+    return tuple(
+        sorted(
+            (
+                Pair(ids[i], int(j), float(legs.dist[i, j]), float(legs.energy[i, j]))
+                for i, j in zip(res.rows, res.cols)
+            ),
+            key=lambda p: ids.index(p.uav),
+        )
+    )
+
+
+def _note_unmatched(ids: Sequence[str], res: Assignment, legs: _Legs, notes: list[str]) -> None:
+    """Why a target got no UAV-BS, or an allowed UAV-BS no target (the ones with no allowed leg are noted in step 5)."""
+    empty = [int(j) for j in res.unmatched_cols]
+    if empty:
+        notes.append(f"target(s) {', '.join(map(str, empty))} have no UAV-BS able to take them (they serve no UE)")
+    notes.extend(f"{ids[i]}: no target left for it" for i in res.unmatched_rows if legs.allowed[i].any())

@@ -27,6 +27,8 @@ on its boundary and rounding must not drop them.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.sparse import coo_matrix
@@ -75,44 +77,88 @@ def max_coverage_disk_exact(
     xy = _xy(xy_m)
     if radius_m <= 0:
         raise ValueError(f"radius must be positive, got {radius_m}")
-    pts, w = np.unique(xy, axis=0, return_counts=True)
-    w = w.astype(np.int64)
-    m = len(pts)
-    if m == 1:
+    pts, counts = np.unique(xy, axis=0, return_counts=True)
+    w = counts.astype(np.int64)
+    if len(pts) == 1:
         return pts[0].copy(), int(w[0])
-    pairs = cKDTree(pts).query_pairs(2.0 * radius_m, output_type="ndarray")
-    if len(pairs) == 0:
+    pairs = _ClosePairs.of(pts, w, radius_m)
+    if pairs is None:
         i = int(np.argmax(w))
         return pts[i].copy(), int(w[i])  # no two UEs within a diameter: any single UE (the heaviest)
-    I = np.concatenate([pairs[:, 0], pairs[:, 1]])
-    J = np.concatenate([pairs[:, 1], pairs[:, 0]])
-    v = pts[J] - pts[I]
-    d = np.hypot(v[:, 0], v[:, 1])
-    wj = w[J]
     # Disks centred on UEs: a lower bound (and often the answer).
-    near = d <= radius_m * (1.0 + RADIUS_RTOL)
-    at_ue = w + np.bincount(I[near], weights=wj[near], minlength=m).astype(np.int64)
+    near = pairs.d <= radius_m * (1.0 + RADIUS_RTOL)
+    at_ue = w + pairs.weight_around(near)
     best_ue = int(np.argmax(at_ue))
     lower = int(at_ue[best_ue])
     if capacity is not None and lower >= capacity:
         return _recentre(xy, pts[best_ue].copy(), radius_m)
-    upper = w + np.bincount(I, weights=wj, minlength=m).astype(np.int64)
-    keep = upper[I] > lower
+    upper = w + pairs.weight_around()
+    keep = upper[pairs.i] > lower
     if not keep.any():
         return _recentre(xy, pts[best_ue].copy(), radius_m)
-    I, J, v, d, wj = I[keep], J[keep], v[keep], d[keep], wj[keep]
-    a = np.arctan2(v[:, 1], v[:, 0])
-    half = np.arccos(np.clip(d / (2.0 * radius_m), -1.0, 1.0))
+    i, phi, count = _sweep(pairs.select(keep), radius_m)
+    if count <= lower:
+        return _recentre(xy, pts[best_ue].copy(), radius_m)
+    centre = pts[i] + radius_m * np.array([np.cos(phi), np.sin(phi)])
+    return _recentre(xy, centre, radius_m)
+
+
+@dataclass(frozen=True)
+class _ClosePairs:
+    """Ordered pairs (boundary UE ``i``, other UE ``j``) of distinct points within a disk diameter.
+
+    Both orders of each pair are kept: every UE is a candidate boundary point, and the pair
+    constrains the disks through either end. ``w`` is the weight (multiplicity) of every point.
+    """
+
+    i: NDArray[np.intp]
+    v: NDArray[np.float64]  # p_j - p_i
+    d: NDArray[np.float64]  # |p_j - p_i|
+    wj: NDArray[np.int64]  # weight of p_j
+    w: NDArray[np.int64]
+
+    @classmethod
+    def of(cls, pts: NDArray[np.float64], w: NDArray[np.int64], radius_m: float) -> _ClosePairs | None:
+        """The close pairs of the distinct points ``pts``, or None if there are none."""
+        pairs = cKDTree(pts).query_pairs(2.0 * radius_m, output_type="ndarray")
+        if len(pairs) == 0:
+            return None
+        i = np.concatenate([pairs[:, 0], pairs[:, 1]])
+        j = np.concatenate([pairs[:, 1], pairs[:, 0]])
+        v = pts[j] - pts[i]
+        return cls(i, v, np.hypot(v[:, 0], v[:, 1]), w[j], w)
+
+    def select(self, keep: NDArray[np.bool_]) -> _ClosePairs:
+        """Only the pairs where ``keep`` is true (the weights of the points stay whole)."""
+        return _ClosePairs(self.i[keep], self.v[keep], self.d[keep], self.wj[keep], self.w)
+
+    def weight_around(self, mask: NDArray[np.bool_] | None = None) -> NDArray[np.int64]:
+        """Per point ``i``: the summed weight of its partners ``j`` (in the pairs where ``mask`` is true)."""
+        i, wj = (self.i, self.wj) if mask is None else (self.i[mask], self.wj[mask])
+        out: NDArray[np.int64] = np.bincount(i, weights=wj, minlength=len(self.w)).astype(np.int64)
+        return out
+
+
+def _sweep(pairs: _ClosePairs, radius_m: float) -> tuple[int, float, int]:
+    """The angular sweep of the module docstring, all boundary UEs at once: best ``(i, phi, count)``.
+
+    Each pair ``(i, j)`` puts ``p_j`` inside the disk centred at ``p_i + r (cos phi, sin phi)`` for
+    ``phi`` in a closed interval; the best ``phi`` of each ``i`` is where its intervals overlap the most,
+    found with one sort of the ``(i, angle)`` events and a cumulative sum restarted per ``i``.
+    """
+    a = np.arctan2(pairs.v[:, 1], pairs.v[:, 0])
+    half = np.arccos(np.clip(pairs.d / (2.0 * radius_m), -1.0, 1.0))
     start = np.mod(a - half, TWO_PI)
     end = start + 2.0 * half
     wraps = end >= TWO_PI
     end = np.where(wraps, end - TWO_PI, end)
     # Count at angle 0 for each boundary point i: itself plus the intervals that wrap past 2pi.
-    base = w + np.bincount(I[wraps], weights=wj[wraps], minlength=m).astype(np.int64)
-    ev_i = np.concatenate([I, I])
+    base = pairs.w + pairs.weight_around(wraps)
+    n = len(pairs.i)
+    ev_i = np.concatenate([pairs.i, pairs.i])
     ev_ang = np.concatenate([start, end])
-    ev_dw = np.concatenate([wj, -wj])
-    ev_end = np.concatenate([np.zeros(len(I), dtype=np.int8), np.ones(len(I), dtype=np.int8)])
+    ev_dw = np.concatenate([pairs.wj, -pairs.wj])
+    ev_end = np.concatenate([np.zeros(n, dtype=np.int8), np.ones(n, dtype=np.int8)])
     order = np.lexsort((ev_end, ev_ang, ev_i))  # closed intervals: at a tie, starts before ends
     ev_i, ev_ang, ev_dw = ev_i[order], ev_ang[order], ev_dw[order]
     csum = np.cumsum(ev_dw)
@@ -122,14 +168,9 @@ def max_coverage_disk_exact(
     k = int(np.argmax(value))
     swept = np.unique(ev_i)
     ib = int(swept[np.argmax(base[swept])])
-    if max(int(base[ib]), int(value[k])) <= lower:
-        return _recentre(xy, pts[best_ue].copy(), radius_m)
     if base[ib] >= value[k]:
-        i, phi = ib, 0.0
-    else:
-        i, phi = int(ev_i[k]), float(ev_ang[k])
-    centre = pts[i] + radius_m * np.array([np.cos(phi), np.sin(phi)])
-    return _recentre(xy, centre, radius_m)
+        return ib, 0.0, int(base[ib])
+    return int(ev_i[k]), float(ev_ang[k]), int(value[k])
 
 
 def _recentre(xy: NDArray[np.float64], centre: NDArray[np.float64], radius_m: float) -> tuple[NDArray[np.float64], int]:
@@ -237,44 +278,51 @@ class DensityAwarePlacement:
             members = traj[order[bounds[c] : bounds[c + 1]]]
             if len(members) == 0:
                 raise ValueError(f"cluster {c} is empty; labels must be 0..K-1 with no gaps")
-            if members.shape[1] > 1:
-                centre, value = max_coverage_disk_over_time(
-                    members, w, self.radius_m, self.capacity, method=self.method, seed=self.seed
-                )
-                centers[c], covered[c] = centre, int(round(value))
-                methods.append(self.method)
-                continue
-            pts = members[:, 0]
-            method = self.method
-            if method == "exact" and self.cap_search:
-                # Capacity certificate: a disk holding `capacity` UEs is optimal for the capped
-                # objective, and in a dense cluster the cheap candidates usually find one.
-                centre, n_in = max_coverage_disk_approx(pts, self.radius_m, max_candidates=500, seed=self.seed)
-                if n_in >= self.capacity:
-                    centers[c], covered[c] = centre, n_in
-                    methods.append("exact")
-                    continue
-            if (
-                method == "exact"
-                and len(pts) * (len(pts) - 1) > self.max_pairs
-                and close_pair_count(pts, self.radius_m) > self.max_pairs
-            ):
-                method = "approx"
-            if method == "exact":
-                centers[c], covered[c] = max_coverage_disk_exact(
-                    pts, self.radius_m, self.capacity if self.cap_search else None
-                )
-            elif method == "approx":
-                centers[c], covered[c] = max_coverage_disk_approx(pts, self.radius_m, seed=self.seed)
-            else:
-                centers[c] = pts.mean(axis=0)
-                covered[c] = count_within(pts, centers[c], self.radius_m)
+            centers[c], covered[c], method = self._place_cluster(members, w)
             methods.append(method)
         self.centers_ = centers
         self.covered_ = covered
         self.served_ = np.minimum(covered, self.capacity)
         self.methods_ = tuple(methods)
         return self
+
+    def _place_cluster(
+        self, members: NDArray[np.float64], w: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], int, str]:
+        """One cluster's disk: centre, UEs of the cluster inside it, and the method that placed it.
+
+        Trajectories (S > 1) need the over-time objective; one sample is the planar disk problem.
+        """
+        if members.shape[1] > 1:
+            centre, value = max_coverage_disk_over_time(
+                members, w, self.radius_m, self.capacity, method=self.method, seed=self.seed
+            )
+            return centre, int(round(value)), self.method
+        return self._place_points(members[:, 0])
+
+    def _place_points(self, pts: NDArray[np.float64]) -> tuple[NDArray[np.float64], int, str]:
+        """:meth:`_place_cluster` for one position per UE (M, 2), with the cheap ways out of the exact sweep."""
+        method = self.method
+        if method == "exact" and self.cap_search:
+            # Capacity certificate: a disk holding `capacity` UEs is optimal for the capped
+            # objective, and in a dense cluster the cheap candidates usually find one.
+            centre, n_in = max_coverage_disk_approx(pts, self.radius_m, max_candidates=500, seed=self.seed)
+            if n_in >= self.capacity:
+                return centre, n_in, "exact"
+        if (
+            method == "exact"
+            and len(pts) * (len(pts) - 1) > self.max_pairs
+            and close_pair_count(pts, self.radius_m) > self.max_pairs
+        ):
+            method = "approx"
+        if method == "exact":
+            centre, n_in = max_coverage_disk_exact(pts, self.radius_m, self.capacity if self.cap_search else None)
+        elif method == "approx":
+            centre, n_in = max_coverage_disk_approx(pts, self.radius_m, seed=self.seed)
+        else:
+            centre = pts.mean(axis=0)
+            n_in = count_within(pts, centre, self.radius_m)
+        return centre, n_in, method
 
 
 def _trajectories(xy_m: ArrayLike) -> NDArray[np.float64]:
