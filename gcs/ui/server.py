@@ -24,7 +24,7 @@ import json
 import re
 import secrets
 import sys
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable, Coroutine
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from importlib import resources
@@ -110,14 +110,39 @@ def _asset(name: str) -> bytes:
 def build_app(hub: Hub, opts: UiOptions, *, mode: str, title: str) -> web.Application:
     page = _asset("index.html")
     assets = {name: _asset(name) for name in ASSETS}
+
+    async def index(request: web.Request) -> web.Response:
+        return web.Response(body=page, content_type="text/html", charset="utf-8")
+
+    async def static(request: web.Request) -> web.Response:
+        name = request.match_info["name"]
+        if name not in assets:
+            raise web.HTTPNotFound()
+        return web.Response(body=assets[name], content_type=ASSETS[name], charset="utf-8")
+
+    hello = {"type": "ui_hello", "mode": mode, "title": title, "tiles": opts.tiles}
+    app = web.Application(middlewares=[_guard(opts)])
+    app.on_response_prepare.append(_security_headers(opts, _csp(opts)))
+    app.router.add_get("/", index)
+    app.router.add_get("/static/{name}", static)
+    app.router.add_get("/events", _event_stream(hub, hello))
+    return app
+
+
+def _csp(opts: UiOptions) -> str:
+    """Content-Security-Policy: our own scripts, styles and stream only; images also from the tile server."""
     tile_origin = ""
     if opts.tiles:
         u = urlsplit(opts.tiles)
         tile_origin = f" {u.scheme}://{u.netloc.replace('{s}', '*')}"
-    csp = (
+    return (
         "default-src 'none'; script-src 'self'; style-src 'self'; connect-src 'self'; "
         f"img-src 'self' data:{tile_origin}; base-uri 'none'; form-action 'none'; frame-ancestors 'none'"
     )
+
+
+def _guard(opts: UiOptions) -> Any:
+    """Middleware: with a token, every request carries it (query, cookie or bearer); without, loopback Host only."""
 
     @web.middleware
     async def guard(request: web.Request, handler: Any) -> web.StreamResponse:
@@ -131,6 +156,14 @@ def build_app(hub: Hub, opts: UiOptions, *, mode: str, title: str) -> web.Applic
             return web.Response(status=403, text="403: loopback-only view; the Host header is not a loopback name\n")
         return await handler(request)
 
+    return guard
+
+
+def _security_headers(
+    opts: UiOptions, csp: str
+) -> Callable[[web.Request, web.StreamResponse], Coroutine[Any, Any, None]]:
+    """Response hook: CSP, no sniffing, no referrer, no caching; the token cookie after a ?token= visit."""
+
     async def headers(request: web.Request, response: web.StreamResponse) -> None:
         response.headers["Content-Security-Policy"] = csp
         response.headers["X-Content-Type-Options"] = "nosniff"
@@ -139,16 +172,11 @@ def build_app(hub: Hub, opts: UiOptions, *, mode: str, title: str) -> web.Applic
         if request.get("set_cookie") and opts.token:  # (cookies proper are serialised before this hook runs)
             response.headers.add("Set-Cookie", f"{COOKIE}={opts.token}; HttpOnly; SameSite=Strict; Path=/")
 
-    async def index(request: web.Request) -> web.Response:
-        return web.Response(body=page, content_type="text/html", charset="utf-8")
+    return headers
 
-    async def static(request: web.Request) -> web.Response:
-        name = request.match_info["name"]
-        if name not in assets:
-            raise web.HTTPNotFound()
-        return web.Response(body=assets[name], content_type=ASSETS[name], charset="utf-8")
 
-    hello = {"type": "ui_hello", "mode": mode, "title": title, "tiles": opts.tiles}
+def _event_stream(hub: Hub, hello: dict[str, Any]) -> Callable[[web.Request], Coroutine[Any, Any, web.StreamResponse]]:
+    """``/events``: server-sent events, the hub's backlog first, then live batches with keep-alives."""
 
     async def events(request: web.Request) -> web.StreamResponse:
         resp = web.StreamResponse(headers={"Content-Type": "text/event-stream", "X-Accel-Buffering": "no"})
@@ -177,12 +205,7 @@ def build_app(hub: Hub, opts: UiOptions, *, mode: str, title: str) -> web.Applic
             hub.unsubscribe(sub)
         return resp
 
-    app = web.Application(middlewares=[guard])
-    app.on_response_prepare.append(headers)
-    app.router.add_get("/", index)
-    app.router.add_get("/static/{name}", static)
-    app.router.add_get("/events", events)
-    return app
+    return events
 
 
 async def _send(resp: web.StreamResponse, msgs: list[str]) -> None:
