@@ -180,6 +180,12 @@ class SimVehicle:
         self.mav = mav or mavlink.MAVLink(None, srcSystem=cfg.system_id, srcComponent=cfg.component_id)
         self._send = send or (lambda m: None)
         self.mission = MissionServer(self.fence, self.send, self.mav)
+        self._init_flight_state()
+        self._init_link_state()
+        self._apply_start_faults()
+
+    def _init_flight_state(self) -> None:
+        """Flight, failsafe and clock state of a vehicle just booted on the ground, disarmed, holding."""
         self.armed = False
         self.nav = Nav.HOLD
         self.landed = True
@@ -187,6 +193,7 @@ class SimVehicle:
         self.speed_override_m_s: float | None = None
         self.rtl_phase = ""
         self.rtl_phase_t_s = 0.0
+        self.rtl_alt_m = 0.0  # RTL climb-to height, set when RTL starts
         self.t_sim_s = 0.0
         self.boot_wall_s = time.monotonic()
         self.armed_at_s = 0.0
@@ -198,7 +205,10 @@ class SimVehicle:
         self._fence_checked_s = 0.0
         self.bat_warned = 0  # 0 none, 1 low, 2 critical, 3 emergency
         self.failsafe = ""
-        self.default_rates_hz = RATE_PROFILES[cfg.rates]
+
+    def _init_link_state(self) -> None:
+        """Stream rates, records of what the ground sent, and the message/command dispatch tables."""
+        self.default_rates_hz = RATE_PROFILES[self.cfg.rates]
         self.intervals_s: dict[int, float] = {mid: 1.0 / hz for mid, hz in self.default_rates_hz.items()}
         self.next_due_s: dict[int, float] = {mid: 0.0 for mid in self.intervals_s}
         self.commands: deque[Received] = deque(maxlen=2000)  # recent commands, for tests and logs
@@ -209,10 +219,12 @@ class SimVehicle:
         self.param_reads: deque[str] = deque(maxlen=500)  # names asked with PARAM_REQUEST_READ
         self.link_lost_hook: Callable[[bool], None] | None = None
         self._pending_after_param: list[Callable[[], None]] | None = None  # effects to run after a PARAM_VALUE echo
-        self.rtl_alt_m = 0.0  # RTL climb-to height, set when RTL starts
         self._builders = self._message_builders()
         self._handlers = self._command_handlers()
         self._latlon_cache: tuple[float, float, float, float] | None = None  # (t, lat, lon)
+
+    def _apply_start_faults(self) -> None:
+        """Faults set to act from boot (SIM_LINK_LOSS_S, SIM_BAT_STEP)."""
         lls = float(self.params["SIM_LINK_LOSS_S"])
         if lls > 0:
             self._start_link_loss(lls)
