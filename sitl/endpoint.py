@@ -9,11 +9,43 @@ Like PX4 SITL instance *i*, the vehicle sends from its own socket to
 from __future__ import annotations
 
 import asyncio
+import re
+import struct
 from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
 Handler = Callable[[mavlink.MAVLink_message], None]
+
+
+def _target_offsets() -> dict[int, int]:
+    """msgid -> byte offset of ``target_system`` in the payload (wire order), for messages that have one."""
+    out: dict[int, int] = {}
+    for msgid, cls in mavlink.mavlink_map.items():
+        names = list(cls.ordered_fieldnames)
+        if "target_system" not in names:
+            continue
+        tokens = re.findall(r"(\d*)([a-zA-Z?])", cls.unpacker.format)
+        before = "".join(n + c for n, c in tokens[: names.index("target_system")])
+        out[msgid] = struct.calcsize("<" + before)
+    return out
+
+
+_TARGET_OFS = _target_offsets()
+
+
+def _target_system(data: bytes) -> int | None:
+    """The target system of a datagram holding one MAVLink 2 packet, read from the raw bytes; None when it
+    has no target field (or is not a single v2 packet: then the full parser decides)."""
+    if len(data) < 12 or data[0] != 0xFD:
+        return None
+    length = data[1]
+    if len(data) != 12 + length + (13 if data[2] & 1 else 0):
+        return None
+    ofs = _TARGET_OFS.get(data[7] | data[8] << 8 | data[9] << 16)
+    if ofs is None:
+        return None
+    return data[10 + ofs] if ofs < length else 0  # MAVLink 2 trims trailing zero bytes
 
 
 class MavEndpoint(asyncio.DatagramProtocol):
@@ -27,6 +59,7 @@ class MavEndpoint(asyncio.DatagramProtocol):
         self.sent = 0
         self.received = 0
         self.handler_errors = 0
+        self.foreign = 0  # datagrams for another system, dropped unparsed
 
     @classmethod
     async def open(
@@ -42,6 +75,13 @@ class MavEndpoint(asyncio.DatagramProtocol):
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
         if not self.link_up:
+            return
+        target = _target_system(data)
+        if target is not None and target not in (0, self.mav.srcSystem):
+            # MAVSDK sends every message on a UDP link to every remote: on a shared port each vehicle gets
+            # the whole fleet's traffic. PX4 drops another system's messages in C; decoding them all in
+            # Python (250 vehicles: ~50k datagrams/s) overran the sockets and lost mission transfers.
+            self.foreign += 1
             return
         # A datagram carries whole packets: never let a truncated one swallow the next datagram.
         mav = self.mav
