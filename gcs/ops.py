@@ -30,6 +30,7 @@ from .errors import InputError
 from .fly.fleet import each
 from .fly.vehicle import CommandResult, UavLink, VehicleError, failed, fence_mismatch, fence_polygons, open_links
 from .geo import distance_m
+from .plan.period import fence_of
 
 #: A vehicle whose reported home is further than this from the fleet file's home fails preflight:
 #: usually the wrong vehicle on this link, or a stale fleet file.
@@ -242,7 +243,7 @@ def _home_check(link: UavLink, fleet: Fleet) -> Check:
     if not math.isfinite(tel.home_lat):
         return Check("home", False, "no home position reported")
     off = float(distance_m(tel.home_lat, tel.home_lon, link.cfg.home.lat, link.cfg.home.lon))
-    inside = bool(fleet.geofence.fence().contains(tel.home_lat, tel.home_lon))
+    inside = bool(fence_of(fleet.geofence).contains(tel.home_lat, tel.home_lon))  # built once per fleet
     ok = inside and off <= HOME_TOLERANCE_M
     why = f"{tel.home_lat:.6f},{tel.home_lon:.6f}, {off:.0f} m from the fleet file's home"
     if not inside:
