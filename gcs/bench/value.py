@@ -49,7 +49,10 @@ class Scheme:
     fleet (e.g. ``{"prediction": {"planner": "midpoint"}}``); ``oracle``: ``"mid"`` plans on every UE's
     true position at mid-period, ``"whole"`` on its true positions at ``oracle_points`` instants across
     the period through the planner's whole-period placement (each UAV-BS placed for the mean over the
-    samples of the users it serves *at once*). Oracles are upper bounds, not deployable schemes.
+    samples of the users it serves *at once*), ``"cv"`` on its true velocity at the decision extrapolated,
+    ``"leg"`` like ``"whole"`` but each UE held where it is when its current leg ends (the generator's legs:
+    a random-waypoint walk to the next waypoint and the pause there, a street to the next crossing), as if
+    the next destination were unknown. Oracles are upper bounds, not deployable schemes.
     """
 
     name: str
@@ -81,8 +84,9 @@ SCHEMES: list[Scheme] = [
         oracle="cv",
         help="bound of extrapolation: each UE's true velocity at the decision (next 9 s), straight on, whole period",
     ),
+    Scheme("oracle-leg", "last", oracle="leg", help="causal bound: the truth to the end of the current leg, then held"),
 ]
-DEFAULT_SCHEMES = "reactive,last,cv,kalman,esn,cv-guarded,esn-guarded,oracle-mid,oracle-whole,oracle-cv"
+DEFAULT_SCHEMES = "reactive,last,cv,kalman,esn,cv-guarded,esn-guarded,oracle-mid,oracle-whole,oracle-cv,oracle-leg"
 ORACLE_CV_S = 9.0  # oracle-cv: the true displacement over this long after the decision gives the velocity
 HEADROOM_OF = "oracle-whole"
 
@@ -188,21 +192,41 @@ class Crowd:
     grid_dt: float
     lat: NDArray[np.float64]  # (N, S) latest fix at or before each grid time; NaN before the first
     lon: NDArray[np.float64]
+    # (N, S) feed time at which the leg holding each grid time's fix ends (gcs.data.synthetic.leg_ends);
+    # None: the crowd has no known legs (GeoLife), so oracle-leg knows the whole truth there
+    leg_end: NDArray[np.float64] | None = None
 
-    def at(self, ue_ids: Sequence[str], t_s: NDArray[np.float64]) -> NDArray[np.float64]:
-        """(len(ue_ids), len(t_s), 2) true lat/lon of these UEs at these feed times (NaN outside the data)."""
+    def _grid(self, ue_ids: Sequence[str], t_s: NDArray[np.float64]) -> tuple[Any, Any, NDArray[np.bool_]]:
+        """Row and grid-column indices of these UEs at these feed times ((m,) shared, or (N, m) one row per UE:
+        the latest grid time at or before), and where that is inside the data."""
         idx = {u: i for i, u in enumerate(self.ue_ids)}
         rows = np.array([idx[u] for u in ue_ids], dtype=int)
         k = np.floor((np.asarray(t_s, dtype=float) - self.grid_t0) / self.grid_dt + 1e-9).astype(int)
+        k = np.broadcast_to(k, (rows.size, k.shape[-1]))
         ok = (k >= 0) & (k < self.lat.shape[1])
-        kk = np.clip(k, 0, self.lat.shape[1] - 1)
-        lat = np.where(ok, self.lat[rows][:, kk], np.nan)
-        lon = np.where(ok, self.lon[rows][:, kk], np.nan)
+        return rows[:, None], np.clip(k, 0, self.lat.shape[1] - 1), ok
+
+    def at(self, ue_ids: Sequence[str], t_s: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(len(ue_ids), m, 2) true lat/lon of these UEs at these feed times, (m,) for all or (N, m) one row per UE
+        (NaN outside the data)."""
+        rows, kk, ok = self._grid(ue_ids, t_s)
+        lat = np.where(ok, self.lat[rows, kk], np.nan)
+        lon = np.where(ok, self.lon[rows, kk], np.nan)
         return np.stack([lat, lon], axis=-1)
 
+    def leg_ends(self, ue_ids: Sequence[str], t_s: float) -> NDArray[np.float64]:
+        """(len(ue_ids),) feed time at which each UE's leg at ``t_s`` (that of its latest fix) ends; inf if unknown."""
+        if self.leg_end is None:
+            return np.full(len(ue_ids), np.inf)
+        rows, kk, ok = self._grid(ue_ids, np.array([t_s]))
+        return np.where(ok, self.leg_end[rows, kk], np.inf)[:, 0]
 
-def crowd_from(traj: Any, dt_s: float) -> Crowd:
-    """Fixes (validated once, shared by every scheme's run) and the true-position grid of a trajectory set."""
+
+def crowd_from(traj: Any, dt_s: float, leg_end: NDArray[np.float64] | None = None) -> Crowd:
+    """Fixes (validated once, shared by every scheme's run) and the true-position grid of a trajectory set.
+
+    ``leg_end``: (N, S) leg-end feed times on the same grid, rows in ``traj.ue_ids`` order (the second
+    ``gcs.data.synthetic.leg_ends``), for ``oracle-leg``."""
     from gcs.feed.base import Fix
 
     ue = np.asarray(traj.ue_id).astype(str)
@@ -224,14 +248,16 @@ def crowd_from(traj: Any, dt_s: float) -> Crowd:
         idx = np.where(ok, np.arange(steps)[None, :], 0)
         np.maximum.accumulate(idx, axis=1, out=idx)
         arr[:] = np.where(np.maximum.accumulate(ok, axis=1), np.take_along_axis(arr, idx, axis=1), np.nan)
-    return Crowd(fixes, ids, t0, dt_s, lat, lon)
+    if leg_end is not None and leg_end.shape != lat.shape:
+        raise ValueError(f"leg_end is {leg_end.shape}, the crowd's grid {lat.shape}")
+    return Crowd(fixes, ids, t0, dt_s, lat, lon, leg_end)
 
 
 _GEOLIFE: dict[str, Any] = {}
 
 
 def make_crowd(scenario: Scenario, seed: int, setup: Setup, duration_s: float) -> Crowd:
-    from gcs.data.synthetic import generate
+    from gcs.data.synthetic import generate, leg_ends
     from gcs.feed.synthetic import crowd_area
 
     fleet = _parse(json.dumps(fleet_dict(setup, 60.0), sort_keys=True))
@@ -239,19 +265,9 @@ def make_crowd(scenario: Scenario, seed: int, setup: Setup, duration_s: float) -
     if scenario.geolife:
         from gcs.feed.replay import trips_together
 
-        traj = trips_together(_GEOLIFE["trips"], (lat, lon), side, seed=seed, n=setup.n_ues)
-    else:
-        traj = generate(
-            setup.n_ues,
-            duration_s,
-            step_s=3.0,
-            center_lat=lat,
-            center_lon=lon,
-            seed=seed,
-            mix=scenario.mix,
-            area_m=side,
-        )
-    return crowd_from(traj, 3.0)
+        return crowd_from(trips_together(_GEOLIFE["trips"], (lat, lon), side, seed=seed, n=setup.n_ues), 3.0)
+    traj = generate(setup.n_ues, duration_s, 3.0, lat, lon, seed=seed, mix=scenario.mix, area_m=side)
+    return crowd_from(traj, 3.0, leg_ends(setup.n_ues, duration_s, 3.0, seed=seed, mix=scenario.mix, area_m=side))
 
 
 # ---------------------------------------------------------------------------- one run
@@ -269,7 +285,10 @@ def oracle_positions(crowd: Crowd, scheme: Scheme, period_s: float) -> Callable[
     def plan_on(win: Any, t_decide: float) -> Any:
         w = win.filled()
         cur = np.column_stack([w.lat[:, -1], w.lon[:, -1]]) if w.n_ues else np.zeros((0, 2))
-        fut = crowd.at(w.ue_ids, t_decide + offsets)  # (N, m, 2)
+        t_s = (t_decide + offsets)[None, :]
+        if scheme.oracle == "leg":  # the truth until the current leg ends, then held where it ended
+            t_s = np.minimum(t_s, crowd.leg_ends(w.ue_ids, t_decide)[:, None])
+        fut = crowd.at(w.ue_ids, t_s)  # (N, m, 2)
         fut = np.where(np.isfinite(fut), fut, cur[:, None, :])  # a UE whose data ends stays where it was
         pts = fut[:, 0] if scheme.oracle == "mid" else fut  # (N, 2) one point, or (N, m, 2): the planner's samples
         return Prediction(w.ue_ids, cur, pts, float(offsets[len(offsets) // 2]), 0.0)

@@ -6,6 +6,10 @@ demo, the tests, the benchmarks and the controller's synthetic feed all use
 this generator. It is deterministic for a seed and vectorised over UEs (one
 Python loop over time steps only).
 
+:func:`leg_ends` gives, per UE and fix, when the UE's current *leg* ends (the
+random-waypoint walker's arrival at its waypoint, the street-grid vehicle's next crossing, ...):
+what ``gcs bench value``'s ``oracle-leg`` bound knows and no observer of the fixes can.
+
 >>> tr = generate(6, 600.0, step_s=3.0, center_lat=39.98, center_lon=116.31, seed=1)
 >>> len(tr.ue_ids), len(tr)
 (6, 1206)
@@ -75,19 +79,27 @@ def _walkers(
     rng: np.random.Generator,
     speed_m_s: tuple[float, float] = (0.8, 1.8),
     pause_s: float = 120.0,
-) -> NDArray[np.float64]:
-    """Random waypoint: straight legs to uniform goals at a uniform speed, a pause of up to ``pause_s`` half the time."""
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Random waypoint: straight legs to uniform goals at a uniform speed, a pause of up to ``pause_s`` half the time.
+
+    A leg is the walk to a waypoint and the pause there: it ends at the last fix at the waypoint
+    (the walker lands on it exactly), before it sets off for the next one, drawn only then.
+    """
     lo, hi = speed_m_s
     pos = rng.uniform(-half, half, (n, 2))
     goal = rng.uniform(-half, half, (n, 2))
     speed = rng.uniform(lo, hi, n)
     pause = np.zeros(n)
     out = np.empty((steps, n, 2))
+    at_goal = np.zeros(n, dtype=bool)  # standing on the waypoint just reached (its pause, if any)
+    ends = np.zeros((steps, n), dtype=bool)  # fix k is the last of its leg
     for k in range(steps):
         out[k] = pos
         vec = goal - pos
         dist = np.hypot(vec[:, 0], vec[:, 1])
         moving = pause <= 0
+        ends[k] = moving & at_goal
+        at_goal &= ~moving
         stepd = np.minimum(speed * dt, dist)
         arrive = moving & (dist <= speed * dt)
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -99,10 +111,27 @@ def _walkers(
             goal[arrive] = rng.uniform(-half, half, (m, 2))
             speed[arrive] = rng.uniform(lo, hi, m)
             pause[arrive] = rng.uniform(0.0, pause_s, m) * (rng.random(m) < 0.5)
+            at_goal |= arrive
+    return out, _leg_ends_s(ends, dt)
+
+
+def _leg_ends_s(ends: NDArray[np.bool_], dt: float) -> NDArray[np.float64]:
+    """(steps, n) seconds from the start at which the leg holding each fix ends, from (steps, n) "fix k is the
+    last of its leg" (inf: the leg has not ended by the last fix)."""
+    t = np.where(ends, dt * np.arange(ends.shape[0])[:, None], np.inf)
+    out: NDArray[np.float64] = np.minimum.accumulate(t[::-1], axis=0)[::-1]
     return out
 
 
-def _gauss_markov(n: int, steps: int, dt: float, half: float, rng: np.random.Generator) -> NDArray[np.float64]:
+def _no_legs(xy: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Leg ends for a kind with no legs (smooth motion): the leg never ends (an oracle of the leg knows it all)."""
+    return np.full(xy.shape[:2], np.inf)
+
+
+def _gauss_markov(
+    n: int, steps: int, dt: float, half: float, rng: np.random.Generator
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Gauss-Markov: a smoothly wandering heading and speed. No legs (no leg ever ends)."""
     alpha = 0.97
     pos = rng.uniform(-half, half, (n, 2))
     mean_speed = rng.uniform(2.0, 6.0, n)
@@ -119,12 +148,16 @@ def _gauss_markov(n: int, steps: int, dt: float, half: float, rng: np.random.Gen
         dtheta = np.angle(np.exp(1j * (mean_heading - heading)))
         heading = heading + (1 - alpha) * dtheta * 3.0 + s * 0.15 * rng.standard_normal(n)
         pos = pos + dt * speed[:, None] * np.column_stack([np.cos(heading), np.sin(heading)])
-    return out
+    return out, _no_legs(out)
 
 
 def _vehicles(
     n: int, steps: int, dt: float, half: float, rng: np.random.Generator, block_m: float = 200.0
-) -> NDArray[np.float64]:
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Vehicles on a ``block_m`` street grid at 6-14 m/s: at each crossing straight on (60 %), left or right, a
+    stop of 10-40 s 30 % of the time. A leg is one street segment and the stop at its far crossing: it ends
+    at the first fix at or past the crossing (up to one step past it when the vehicle drives on), or the
+    last fix of the stop there."""
     dirs = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
     lim = np.floor(half / block_m)
     node = rng.integers(-lim, lim + 1, (n, 2)).astype(float)
@@ -133,9 +166,13 @@ def _vehicles(
     along = np.zeros(n)  # metres travelled from `node` towards node + dirs[d]
     wait = np.zeros(n)
     out = np.empty((steps, n, 2))
+    crossed = np.zeros(n, dtype=bool)  # reached the segment's far crossing (and maybe stopped there)
+    ends = np.zeros((steps, n), dtype=bool)
     for k in range(steps):
         out[k] = (node + dirs[d] * (along / block_m)[:, None]) * block_m
         go = wait <= 0
+        ends[k] = go & crossed
+        crossed &= ~go
         wait = np.where(go, wait, wait - dt)
         along = along + np.where(go, cruise * dt, 0.0)
         at = along >= block_m
@@ -152,7 +189,8 @@ def _vehicles(
             stop = rng.random(m) < 0.3
             wait[at] = np.where(stop, rng.uniform(10.0, 40.0, m), 0.0)
             along[at] = np.where(stop, 0.0, along[at])
-    return out
+            crossed |= at
+    return out, _leg_ends_s(ends, dt)
 
 
 def _group_sizes(n: int, size: tuple[int, int], rng: np.random.Generator) -> list[int]:
@@ -175,7 +213,7 @@ def _groups(
     speed_m_s: tuple[float, float],
     pause_s: float,
     spread_m: float,
-) -> NDArray[np.float64]:
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Coherent groups: 10-30 UEs (a tour, a class, a convoy) that move together.
 
     Each group's centre follows a random-waypoint path at a speed drawn in ``speed_m_s``;
@@ -183,12 +221,12 @@ def _groups(
     and wobbles about it (AR(1), about 3 m). This is the motion the paper's thesis needs:
     a cluster centre that drifts, so placing for where the group *will be* can pay.
     Sizes, centres and members draw from three child streams, each consumed in time
-    order, so a longer run is the shorter one continued.
+    order, so a longer run is the shorter one continued. A member's leg is its group centre's.
     """
     rng_size, rng_centre, rng_member = rng.spawn(3)
     sizes = _group_sizes(n, size, rng_size)
     group = np.repeat(np.arange(len(sizes)), sizes)
-    centre = _walkers(len(sizes), steps, dt, half, rng_centre, speed_m_s, pause_s)  # (steps, groups, 2)
+    centre, centre_ends = _walkers(len(sizes), steps, dt, half, rng_centre, speed_m_s, pause_s)  # (steps, groups, 2)
     r = spread_m * np.sqrt(rng_member.random(n))
     a = rng_member.uniform(-np.pi, np.pi, n)
     place = np.column_stack([r * np.cos(a), r * np.sin(a)])
@@ -198,7 +236,7 @@ def _groups(
     for k in range(steps):
         out[k] = centre[k, group] + place + wob
         wob = rho * wob + wobble_m * np.sqrt(1 - rho**2) * rng_member.standard_normal((n, 2))
-    return out
+    return out, centre_ends[:, group]
 
 
 def _egress(
@@ -209,12 +247,15 @@ def _egress(
     rng: np.random.Generator,
     block_m: float = 200.0,
     depart_s: tuple[float, float] = (0.0, 600.0),
-) -> NDArray[np.float64]:
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """A crowd leaving a venue along the streets: everyone starts at the venue (the centre crossing of a
     ``block_m`` street grid), leaves at a time uniform in ``depart_s`` (the first 10 minutes), and walks (1.0-1.6 m/s)
     to a random crossing of the area along the streets (first along x then y, or the other way round),
     where it stays. Streams of walkers share the main streets out, then spread. Every draw is made
-    before the first step, so the crowd does not depend on the duration."""
+    before the first step, so the crowd does not depend on the duration.
+
+    Legs: the wait in the venue (ends at its last fix there), the first street (ends at the first fix at or
+    past the corner), then the second street and the stay at the destination (never ends)."""
     lim = np.floor(half / block_m)
     dest = rng.integers(-lim, lim + 1, (n, 2)).astype(float) * block_m
     x_first = rng.random(n) < 0.5
@@ -233,10 +274,14 @@ def _egress(
     y = np.where(x_first, sy * s2, sy * s1)
     left = (walked > 0)[..., None]  # still in the venue until it leaves
     pos = np.stack([x, y], axis=-1) + lateral
-    return np.where(left, pos, start)
+    k = np.arange(steps)[:, None]
+    last_in_venue = np.floor(depart / dt)  # step indices
+    at_corner = np.maximum(np.ceil((depart + first / speed) / dt), last_in_venue)
+    leg_end = np.where(k <= last_in_venue, last_in_venue * dt, np.where(k <= at_corner, at_corner * dt, np.inf))
+    return np.where(left, pos, start), leg_end
 
 
-_KINDS: dict[str, Callable[..., NDArray[np.float64]]] = {
+_KINDS: dict[str, Callable[..., tuple[NDArray[np.float64], NDArray[np.float64]]]] = {
     "walker": _walkers,
     "gauss_markov": _gauss_markov,
     "vehicle": _vehicles,
@@ -248,6 +293,32 @@ _KINDS: dict[str, Callable[..., NDArray[np.float64]]] = {
     # running through the event, with a full history, sees (gcs bench value's egress scenario)
     "egress_late": partial(_egress, depart_s=(840.0, 1440.0)),
 }
+
+
+def _tracks(
+    n_ues: int, duration_s: float, step_s: float, seed: int, mix: tuple[tuple[str, float], ...], area_m: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], list[str], np.random.Generator]:
+    """Noise-free (steps, n, 2) local metres, (steps, n) leg ends in seconds from the start, the kinds, the noise stream."""
+    if n_ues < 1 or duration_s <= 0 or step_s <= 0:
+        raise ValueError(f"need n_ues >= 1, duration_s > 0, step_s > 0; got {n_ues}, {duration_s}, {step_s}")
+    unknown = [k for k, _ in mix if k not in _KINDS]
+    if unknown:
+        raise ValueError(f"unknown mobility kind(s) {unknown}; known: {sorted(_KINDS)}")
+    # One independent stream per mobility kind and one for the GPS noise, each consumed step by
+    # step: a longer run is then the shorter run continued, so the same seed gives the same crowd
+    # whatever the duration (a dry run of 2 periods starts exactly like one of 10).
+    counts = _counts(n_ues, mix)
+    streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(len(counts) + 1)]
+    steps = int(np.floor(duration_s / step_s)) + 1
+    half = area_m / 2.0
+    tracks, legs, kinds = [], [], []
+    for (kind, count), rng in zip(counts, streams):
+        if count:
+            xy_kind, legs_kind = _KINDS[kind](count, steps, step_s, half, rng)
+            tracks.append(xy_kind)
+            legs.append(legs_kind)
+            kinds += [kind] * count
+    return np.concatenate(tracks, axis=1), np.concatenate(legs, axis=1), kinds, streams[-1]
 
 
 def generate(
@@ -267,25 +338,9 @@ def generate(
     ``area_m`` is the side of the square they roam; ``noise_m`` the standard deviation of
     Gaussian GPS noise added to each fix. UE ids are ``syn-0000``...; ``mode`` holds the kind.
     """
-    if n_ues < 1 or duration_s <= 0 or step_s <= 0:
-        raise ValueError(f"need n_ues >= 1, duration_s > 0, step_s > 0; got {n_ues}, {duration_s}, {step_s}")
-    unknown = [k for k, _ in mix if k not in _KINDS]
-    if unknown:
-        raise ValueError(f"unknown mobility kind(s) {unknown}; known: {sorted(_KINDS)}")
-    # One independent stream per mobility kind and one for the GPS noise, each consumed step by
-    # step: a longer run is then the shorter run continued, so the same seed gives the same crowd
-    # whatever the duration (a dry run of 2 periods starts exactly like one of 10).
-    counts = _counts(n_ues, mix)
-    streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(len(counts) + 1)]
-    steps = int(np.floor(duration_s / step_s)) + 1
-    half = area_m / 2.0
-    tracks, kinds = [], []
-    for (kind, count), rng in zip(counts, streams):
-        if count:
-            tracks.append(_KINDS[kind](count, steps, step_s, half, rng))
-            kinds += [kind] * count
-    xy = np.concatenate(tracks, axis=1)  # (steps, n, 2)
-    xy = xy + noise_m * streams[-1].standard_normal(xy.shape)
+    xy, _, kinds, noise = _tracks(n_ues, duration_s, step_s, seed, mix, area_m)
+    steps = xy.shape[0]
+    xy = xy + noise_m * noise.standard_normal(xy.shape)
     frame = LocalFrame(center_lat, center_lon)
     lat, lon = frame.to_latlon(xy[..., 0], xy[..., 1])
     ue = np.array([f"syn-{i:04d}" for i in range(n_ues)])
@@ -297,3 +352,26 @@ def generate(
         lon.ravel(),
         np.broadcast_to(np.array(kinds), (steps, n_ues)).ravel(),
     )
+
+
+def leg_ends(
+    n_ues: int,
+    duration_s: float,
+    step_s: float = 3.0,
+    seed: int = 0,
+    mix: tuple[tuple[str, float], ...] = DEFAULT_MIX,
+    area_m: float = 3000.0,
+    t0_s: float = T0_S,
+) -> NDArray[np.float64]:
+    """When the current leg of each UE of :func:`generate`'s crowd (the same arguments) ends.
+
+    ``(n_ues, steps)``, rows in ``Trajectories.ue_ids`` order (``syn-0000``...), column k the fix at
+    ``t0_s + k * step_s``: the feed time at which the leg holding that fix ends (inf: not within the
+    run, or a kind with no legs, ``gauss_markov``). A leg is a straight stretch and any pause at its
+    end; what follows it (the next waypoint, the turn at a crossing) is drawn only when it ends. Each
+    kind says what its legs are. Only ``gcs bench value``'s ``oracle-leg`` bound reads this.
+    """
+    _, legs, _, _ = _tracks(n_ues, duration_s, step_s, seed, mix, area_m)
+    ue = np.array([f"syn-{i:04d}" for i in range(n_ues)])
+    out: NDArray[np.float64] = (t0_s + legs.T)[np.argsort(ue, kind="stable")]
+    return out
