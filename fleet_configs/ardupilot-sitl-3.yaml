@@ -61,6 +61,7 @@ prediction:
   history_s: 900.0
   horizon_s: 300.0
   step_s: 3.0
+  blend: [cv]               # the guard blends the ESN with constant velocity per UE and lead, by their record
 
 feed:
   kind: synthetic

@@ -278,10 +278,15 @@ class Prediction(_Strict):
     # guard: score each predictor's own past forecasts online and shrink them toward the current positions
     # (down to reactive) where they do not beat "last position"; false plans on the raw forecast
     guard: bool = True
+    # blend: other predictors (specs like model's) streamed alongside; the guard then fits, per UE and lead,
+    # the non-negative blend of all the forecasts (weights summing to at most 1) that matched what happened
+    blend: list[str] = Field(default_factory=list, max_length=4)
     max_ue_speed_m_s: Positive = 60.0  # no forecast moves a UE faster than this (long-lead extrapolation bound)
 
     @model_validator(mode="after")
     def _steps_bounded(self) -> Prediction:
+        if self.blend and not self.guard:
+            raise ValueError("blend: needs guard: true (the guard is what weighs the blended predictors)")
         for name in ("history_s", "horizon_s"):
             n = getattr(self, name) / self.step_s
             if n > MAX_SAMPLES:

@@ -74,8 +74,19 @@ SCHEMES: list[Scheme] = [
     Scheme("cv", "cv", MIDPOINT, help="predict: constant velocity (last 10 steps), mid-period point"),
     Scheme("kalman", "kalman", MIDPOINT, help="predict: constant-velocity Kalman filter, mid-period point"),
     Scheme("esn", "esn", MIDPOINT, help="predict: the shipped synthetic-trained ESN, mid-period point"),
-    Scheme("cv-guarded", "cv", GUARDED, help="constant velocity, whole-period placement, guarded (fleet default)"),
-    Scheme("esn-guarded", "esn", GUARDED, help="the shipped ESN, whole-period placement, guarded (fleet default)"),
+    Scheme(
+        "cv-guarded",
+        "cv",
+        GUARDED,
+        help="constant velocity, whole-period placement, guarded (the field template's planner)",
+    ),
+    Scheme("esn-guarded", "esn", GUARDED, help="the shipped ESN alone, whole-period placement, guarded"),
+    Scheme(
+        "esn+cv-guarded",
+        "esn",
+        {"prediction": {**GUARDED["prediction"], "blend": ["cv"]}},
+        help="the fleet default: the shipped ESN and constant velocity, whole-period placement, blended per UE and lead by the guard",
+    ),
     Scheme("oracle-mid", "last", oracle="mid", help="upper bound: the true position at mid-period"),
     Scheme("oracle-whole", "last", oracle="whole", help="upper bound: 10 true positions per UE across the period"),
     Scheme(
@@ -86,7 +97,9 @@ SCHEMES: list[Scheme] = [
     ),
     Scheme("oracle-leg", "last", oracle="leg", help="causal bound: the truth to the end of the current leg, then held"),
 ]
-DEFAULT_SCHEMES = "reactive,last,cv,kalman,esn,cv-guarded,esn-guarded,oracle-mid,oracle-whole,oracle-cv,oracle-leg"
+DEFAULT_SCHEMES = (
+    "reactive,last,cv,kalman,esn,cv-guarded,esn-guarded,esn+cv-guarded,oracle-mid,oracle-whole,oracle-cv,oracle-leg"
+)
 ORACLE_CV_S = 9.0  # oracle-cv: the true displacement over this long after the decision gives the velocity
 HEADROOM_OF = "oracle-whole"
 

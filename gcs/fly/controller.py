@@ -123,7 +123,8 @@ class Controller:
         self.opt = options or RunOptions()
         step_ratio(fleet)  # fail early on an impossible lambda/step combination
         self.predictor_spec = self.opt.predictor or fleet.prediction.model
-        self.forecaster = Forecaster(load_predictor(self.predictor_spec), fleet, fence_of(fleet.geofence))
+        blend = [load_predictor(spec) for spec in fleet.prediction.blend]
+        self.forecaster = Forecaster(load_predictor(self.predictor_spec), fleet, fence_of(fleet.geofence), blend)
         self.collector = Collector(fleet.sample_interval_s, fleet.sample_window_s, max_ues=fleet.feed.max_ues)
         self.fence = fence_of(fleet.geofence)  # the planner's own (cached) fence: built once per fleet
         self.frame = self.fence.local

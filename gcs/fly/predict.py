@@ -12,6 +12,11 @@
    ``prediction.max_ue_speed_m_s``; a sample that would leave the geofence stays at the current
    position), and shrinks it toward the current position by the guard's factors, down to reactive.
 
+With ``prediction.blend`` (other predictors, e.g. ``[cv]``) every predictor streams the same fixes, and
+the guard fits per UE and lead the non-negative blend of all their forecasts (weights summing to at most
+1) that best matched what happened: it can follow whichever predictor has the better record there, mix
+them, or fall back to reactive.
+
 What the placement gets (``prediction.planner``):
 
 * ``whole_period`` (default): each UE's forecast trajectory at ``samples_per_period`` equally weighted
@@ -23,6 +28,7 @@ What the placement gets (``prediction.planner``):
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,7 +39,7 @@ from ..config import Fleet
 from ..errors import InputError
 from ..feed.base import Window
 from ..fence import Fence
-from ..predict.guard import ForecastGuard, bound_speed
+from ..predict.guard import ForecastGuard, blend, bound_speed
 from ..predict.protocol import Predictor
 from ..predict.streaming import StreamingPredictor
 
@@ -51,7 +57,8 @@ class Prediction:
     mean_shift_m: float  # mean distance current -> planned-for position (after the guard)
     weights: Array | None = None  # (S,) sample weights (whole period), None for one point per UE
     planner: str = "midpoint"
-    guard_factor: float | None = None  # mean shrinkage applied (1 = raw forecast, 0 = reactive)
+    guard_factor: float | None = None  # mean total weight applied (1 = raw forecasts, 0 = reactive)
+    blend_weights: tuple[float, ...] | None = None  # mean weight of each predictor (model, then blend)
 
     def summary(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -62,6 +69,8 @@ class Prediction:
         }
         if self.guard_factor is not None:
             out["guard_factor"] = round(self.guard_factor, 3)
+        if self.blend_weights is not None and len(self.blend_weights) > 1:
+            out["blend_weights"] = [round(v, 3) for v in self.blend_weights]
         return out
 
 
@@ -93,7 +102,7 @@ class _Pending:
     t_decide: float
     current_xy: Array  # (N, 2)
     times_s: Array  # (S,) absolute feed times of the samples
-    displacement_m: Array  # (N, S, 2) bounded, not shrunk: the predictor's own record
+    displacement_m: Array  # (N, S, K, 2) bounded, not shrunk: the K predictors' own record
     actual_xy: Array  # (N, S, 2) NaN until the sample at that time has been seen
 
 
@@ -108,15 +117,17 @@ class Forecaster:
     plan the same later periods, and a warm-up before the initial slot already scores the predictor.
     """
 
-    def __init__(self, model: Predictor, fleet: Fleet, fence: Fence) -> None:
-        self.model, self.fleet, self.fence = model, fleet, fence
+    def __init__(self, model: Predictor, fleet: Fleet, fence: Fence, blend: Sequence[Predictor] = ()) -> None:
+        self.models: tuple[Predictor, ...] = (model, *blend)
+        self.fleet, self.fence = fleet, fence
         self.frame = fence.local
         self.k = step_ratio(fleet)
         self.step_s = fleet.prediction.step_s
         self.leads_s = sample_leads_s(fleet)
-        model.ensure_horizon(max(1, int(math.ceil(float(self.leads_s.max()) / self.step_s))))
+        for m in self.models:
+            m.ensure_horizon(max(1, int(math.ceil(float(self.leads_s.max()) / self.step_s))))
         self.history_steps = max(2, int(round(fleet.prediction.history_s / self.step_s)))
-        self.stream = StreamingPredictor(model, history_steps=self.history_steps)
+        self.streams = self._new_streams()
         self.guard = ForecastGuard() if fleet.prediction.guard else None
         self.rebuilds = 0  # times the samples given did not continue the ones fed before
         self._fed_t: float | None = None  # feed time of the last fix given to the stream
@@ -149,7 +160,7 @@ class Forecaster:
         if new.size == 0:
             return
         if self._fed_t is not None and float(window.t_s[new[0]]) > self._fed_t + self.step_s + 1e-6:
-            self.stream = StreamingPredictor(self.model, history_steps=self.history_steps)
+            self.streams = self._new_streams()
             self._fed_t, self.rebuilds = None, self.rebuilds + 1
         x, y = self.frame.to_xy(window.lat[:, new], window.lon[:, new])
         ids = np.asarray(window.ue_ids, dtype=object)
@@ -158,7 +169,8 @@ class Forecaster:
             ok = np.isfinite(x[:, j]) & np.isfinite(y[:, j])
             if self._on_clock(t):
                 if ok.any():
-                    self.stream.update(list(ids[ok]), np.column_stack([x[ok, j], y[ok, j]]))
+                    for stream in self.streams:
+                        stream.update(list(ids[ok]), np.column_stack([x[ok, j], y[ok, j]]))
                 self._fed_t = t
             self._outcome(window.ue_ids, np.column_stack([x[:, j], y[:, j]]), t)
             if self._is_boundary(t) and (t_decide is None or t < t_decide - 1e-6):
@@ -166,22 +178,29 @@ class Forecaster:
                 self._pending.append(self._forecast(upto, t)[0])
         self._seen_t = float(window.t_s[new[-1]])
         present = set(ids[window.present()].tolist())
-        gone = [u for u in self.stream.ids() if u not in present]
+        gone = [u for u in self.streams[0].ids() if u not in present]
         if gone:  # left the area (stale): its state would only pull a forecast from the past
-            self.stream.forget(gone)
+            for stream in self.streams:
+                stream.forget(gone)
+
+    def _new_streams(self) -> tuple[StreamingPredictor, ...]:
+        return tuple(StreamingPredictor(m, history_steps=self.history_steps) for m in self.models)
 
     def forecast_xy(self, ue_ids: tuple[str, ...], current_xy: Array, times_s: Array) -> Array:
-        """Raw forecast displacements (N, S, 2) from ``current_xy`` at absolute ``times_s``."""
-        out = np.zeros((len(ue_ids), times_s.size, 2))
-        known = self.stream.known(ue_ids)
-        if not known.any() or self._fed_t is None:
+        """Raw forecast displacements (N, S, K, 2) of the K predictors from ``current_xy`` at absolute ``times_s``."""
+        out = np.zeros((len(ue_ids), times_s.size, len(self.streams), 2))
+        if self._fed_t is None:
             return out
-        ids = list(np.asarray(ue_ids, dtype=object)[known])
-        ahead = self.stream.predict(ids)  # (n, H, 2) absolute, steps after the last fed fix
-        last = self.stream.last_xy(ids)
-        path = np.concatenate([last[:, None, :], ahead], axis=1)
-        idx = np.clip(np.round((times_s - self._fed_t) / self.step_s).astype(int), 0, path.shape[1] - 1)
-        out[known] = path[:, idx] - current_xy[known][:, None, :]
+        steps = np.round((times_s - self._fed_t) / self.step_s).astype(int)
+        for k, stream in enumerate(self.streams):  # K predictors, each vectorised over UEs
+            known = stream.known(ue_ids)
+            if not known.any():
+                continue
+            ids = list(np.asarray(ue_ids, dtype=object)[known])
+            ahead = stream.predict(ids)  # (n, H, 2) absolute, steps after the last fed fix
+            path = np.concatenate([stream.last_xy(ids)[:, None, :], ahead], axis=1)
+            idx = np.clip(steps, 0, path.shape[1] - 1)
+            out[known, :, k] = path[:, idx] - current_xy[known][:, None, :]
         return out
 
     def _forecast(self, window: Window, t: float) -> tuple[_Pending, Array]:
@@ -191,8 +210,8 @@ class Forecaster:
         cur = self.frame.points_xy(cur_ll[:, 0], cur_ll[:, 1])
         times = t + self.leads_s
         raw = self.forecast_xy(w.ue_ids, cur, times)
-        disp = bound_speed(raw, self.leads_s, self.fleet.prediction.max_ue_speed_m_s)
-        return _Pending(w.ue_ids, t, cur, times, disp, np.full(disp.shape, np.nan)), cur_ll
+        disp = bound_speed(raw, self.leads_s[:, None], self.fleet.prediction.max_ue_speed_m_s)
+        return _Pending(w.ue_ids, t, cur, times, disp, np.full((*disp.shape[:2], 2), np.nan)), cur_ll
 
     # -- 2. the guard's record -------------------------------------------------------------
     def _outcome(self, ue_ids: tuple[str, ...], xy: Array, t: float) -> None:
@@ -225,7 +244,7 @@ class Forecaster:
         pend, cur_ll = self._forecast(window, t_decide)
         self._pending.append(pend)
         factor = self.guard.weights(list(pend.ue_ids), self.leads_s.size) if self.guard is not None else None
-        shrunk = pend.displacement_m if factor is None else pend.displacement_m * factor[..., None]
+        shrunk = pend.displacement_m[:, :, 0].copy() if factor is None else blend(factor, pend.displacement_m)
         pos = pend.current_xy[:, None, :] + shrunk
         ll = self.frame.points_latlon(pos.reshape(-1, 2)).reshape(pos.shape)
         if ll.size:
@@ -244,5 +263,6 @@ class Forecaster:
             mean_shift_m=shift,
             weights=np.full(self.leads_s.size, 1.0 / self.leads_s.size) if whole else None,
             planner=self.fleet.prediction.planner,
-            guard_factor=float(factor.mean()) if factor is not None and factor.size else None,
+            guard_factor=float(factor.sum(-1).mean()) if factor is not None and factor.size else None,
+            blend_weights=tuple(float(v) for v in factor.mean((0, 1))) if factor is not None and factor.size else None,
         )

@@ -14,7 +14,7 @@ from gcs.config import Fleet, parse_fleet
 from gcs.data.synthetic import generate
 from gcs.feed.base import Window
 from gcs.fly.predict import Forecaster, sample_leads_s
-from gcs.predict.baselines import ConstantVelocity
+from gcs.predict.baselines import ConstantVelocity, LastPosition
 from gcs.predict.esn import EchoStateNetwork
 from gcs.predict.protocol import Predictor
 
@@ -25,7 +25,8 @@ BASE = yaml.safe_load((ROOT / "fleet_configs" / "sim-3.yaml").read_text())
 def _fleet(period_s: float = 60.0, window_s: float = 900.0, **prediction: Any) -> Fleet:
     d = copy.deepcopy(BASE)
     d["period_s"], d["sample_window_s"] = period_s, window_s
-    d["prediction"] = {**d.get("prediction", {}), "history_s": 300.0, **prediction}
+    base = {k: v for k, v in d.get("prediction", {}).items() if k != "blend"}  # one predictor unless asked
+    d["prediction"] = {**base, "history_s": 300.0, **prediction}
     return parse_fleet(d, "test")
 
 
@@ -119,3 +120,42 @@ def test_the_guard_falls_back_to_reactive_where_forecasts_lose() -> None:
     assert moved[:3, 1:].max() < 0.05 * 4.0 * 20  # planned (almost) where the shuttles are
     # the straight ones keep at least that share of the 57 s ahead (19 steps of 2 m) forecast
     assert np.all(moved[3:, -1] >= own / (own + 1) * 2.0 * 19 - 1e-6) and np.all(moved[3:, -1] <= 2.0 * 19 + 1e-6)
+
+
+def test_blend_moves_the_weight_to_the_predictor_that_is_right() -> None:
+    """``prediction.blend``: "last" blended with constant velocity. On straight lines cv is right and "last" is
+    not, so the weight moves to cv and the plan is cv's forecast; on shuttles neither is right beyond the
+    first lead and the plan stays where the UEs are (both weights 0)."""
+    fleet = _fleet(period_s=60.0, blend=["cv"])
+    n, steps = 6, 200
+    k = np.arange(steps)
+    phase = np.where((k // 20) % 2 == 0, k % 20, 20 - k % 20).astype(float)
+    shuttle = np.stack([4.0 * phase, np.zeros(steps)], axis=-1)
+    straight = np.stack([2.0 * k, np.zeros(steps)], axis=-1)
+    xy = np.stack([shuttle + [i * 50.0, 0.0] for i in range(3)] + [straight + [0.0, 100.0 + 50 * i] for i in range(3)])
+    fc = Forecaster(LastPosition(), fleet, fleet.geofence.fence(), blend=[ConstantVelocity(window_steps=5)])
+    lat, lon = fc.frame.to_latlon(xy[..., 0], xy[..., 1])
+    ids = tuple(f"u{i}" for i in range(n))
+    t = 1_700_000_000.0 + 3.0 * k
+    for upto in range(19, steps, 20):
+        pred = fc.decide(Window(ids, t[: upto + 1], lat[:, : upto + 1], lon[:, : upto + 1]), float(t[upto]))
+    assert fc.guard is not None
+    w = fc.guard.weights(list(ids), 10)  # (UEs, leads, [last, cv])
+    assert w.shape == (n, 10, 2)
+    # a straight UE's own record (cv exactly right: weight 1 on cv) over 9 periods forgotten at 0.7 (weight 3.2)
+    # against a fleet prior of weight 1 whose cv weight is in [0, 1] (as in the shrinkage test above)
+    own = (1 - 0.7**9) / 0.3
+    assert np.all(w[3:, :, 1] >= own / (own + 1) - 1e-9) and np.all(w[:3, 1:].sum(-1) < 0.05)
+    planned = fc.frame.points_xy(pred.predicted_latlon[..., 0].ravel(), pred.predicted_latlon[..., 1].ravel())
+    now = fc.frame.points_xy(pred.current_latlon[:, 0], pred.current_latlon[:, 1])
+    moved = planned.reshape(n, 10, 2) - now[:, None, :]
+    cv_ahead = 2.0 * np.round(sample_leads_s(fleet) / 3.0)  # cv straight on: 2 m per step of lead
+    assert np.all(moved[3:, :, 0] >= own / (own + 1) * cv_ahead - 1e-6) and np.all(moved[3:, :, 0] <= cv_ahead + 1e-6)
+    assert np.abs(moved[3:, :, 1]).max() < 1e-6
+    assert np.hypot(moved[:3, 1:, 0], moved[:3, 1:, 1]).max() < 0.05 * 4.0 * 20
+    assert pred.summary()["blend_weights"][1] > 0.35  # the logged mean weight of cv (on half the UEs)
+
+
+def test_blend_needs_the_guard() -> None:
+    with pytest.raises(Exception, match="blend: needs guard"):
+        _fleet(guard=False, blend=["cv"])
