@@ -281,6 +281,9 @@ class Prediction(_Strict):
     # blend: other predictors (specs like model's) streamed alongside; the guard then fits, per UE and lead,
     # the non-negative blend of all the forecasts (weights summing to at most 1) that matched what happened
     blend: list[str] = Field(default_factory=list, max_length=4)
+    # clip_to_seen: no forecast leaves the box the crowd's fixes filled over the last history_s (a UE outside
+    # it is only kept from going farther out): people stop before the edge of where anyone has been
+    clip_to_seen: bool = True
     max_ue_speed_m_s: Positive = 60.0  # no forecast moves a UE faster than this (long-lead extrapolation bound)
 
     @model_validator(mode="after")

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize
 
-from gcs.predict.guard import ForecastGuard, blend, bound_speed, simplex_least_squares
+from gcs.predict.guard import ForecastGuard, blend, bound_box, bound_speed, simplex_least_squares
 
 
 def test_factor_by_hand() -> None:
@@ -144,3 +144,15 @@ def test_blend_is_never_farther_than_last_position_or_any_one_predictor(seed: in
             err[k] += w * ((d[:, :, k] - a) ** 2).sum(-1)
     for other in ("last", *range(K)):
         assert np.all(err["blend"] <= err[other] + 1e-6), other
+
+
+def test_seen_box_clip_by_hand() -> None:
+    """bound_box: a forecast stops at the box's side, a UE outside is only kept from going farther out, and a
+    side that has been moving out lets a forecast through at that rate."""
+    lo, hi, still = np.array([0.0, 0.0]), np.array([100.0, 100.0]), np.zeros(4)
+    cur = np.array([[90.0, 50.0], [150.0, 50.0], [150.0, 50.0]])
+    d = np.array([[30.0, 0.0], [30.0, 0.0], [-30.0, 0.0]])[:, None, None, :]  # (3 UEs, 1 lead, K=1, 2)
+    out = bound_box(d, cur, lo, hi, np.array([20.0]), still)
+    assert np.allclose(out[:, 0, 0], [[10.0, 0.0], [0.0, 0.0], [-30.0, 0.0]])
+    grown = bound_box(d[:1] * 2, cur[:1], lo, hi, np.array([20.0]), np.array([0.0, 0.0, 1.0, 0.0]))
+    assert np.allclose(grown[0, 0, 0], [30.0, 0.0])  # hi x at 100 + 1 m/s * 20 s = 120: from 90, +30

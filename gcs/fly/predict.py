@@ -9,7 +9,8 @@
 2. scores the forecasts of past period boundaries against what the UEs really did, in a
    :class:`gcs.predict.guard.ForecastGuard` (``prediction.guard``);
 3. forecasts each UE at the sample times of the coming period, bounds the forecast (no UE faster than
-   ``prediction.max_ue_speed_m_s``; a sample that would leave the geofence stays at the current
+   ``prediction.max_ue_speed_m_s``; with ``prediction.clip_to_seen`` none beyond the box the crowd's fixes
+   filled over the last ``history_s``; a sample that would leave the geofence stays at the current
    position), and shrinks it toward the current position by the guard's factors, down to reactive.
 
 With ``prediction.blend`` (other predictors, e.g. ``[cv]``) every predictor streams the same fixes, and
@@ -28,6 +29,7 @@ What the placement gets (``prediction.planner``):
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -39,7 +41,7 @@ from ..config import Fleet
 from ..errors import InputError
 from ..feed.base import Window
 from ..fence import Fence
-from ..predict.guard import ForecastGuard, blend, bound_speed
+from ..predict.guard import ForecastGuard, blend, bound_box, bound_speed
 from ..predict.protocol import Predictor
 from ..predict.streaming import StreamingPredictor
 
@@ -133,7 +135,10 @@ class Forecaster:
         self._fed_t: float | None = None  # feed time of the last fix given to the stream
         self._seen_t = -math.inf  # feed time of the last sample seen
         self._anchor: float | None = None  # a period boundary
-        self._pending: list[_Pending] = []  # forecasts made at boundaries, collecting their outcome
+        self._pending: list[_Pending] = []
+        self._seen: deque[tuple[float, float, float, float, float]] = (
+            deque()
+        )  # (t, x min, x max, y min, y max)  # forecasts made at boundaries, collecting their outcome
 
     # -- 1. streaming state ----------------------------------------------------------------
     def _on_clock(self, t: float) -> bool:
@@ -173,6 +178,8 @@ class Forecaster:
                         stream.update(list(ids[ok]), np.column_stack([x[ok, j], y[ok, j]]))
                 self._fed_t = t
             self._outcome(window.ue_ids, np.column_stack([x[:, j], y[:, j]]), t)
+            if ok.any():  # the area the crowd fills, one box per sample
+                self._seen.append((t, x[ok, j].min(), x[ok, j].max(), y[ok, j].min(), y[ok, j].max()))
             if self._is_boundary(t) and (t_decide is None or t < t_decide - 1e-6):
                 upto = Window(window.ue_ids, window.t_s[: col + 1], window.lat[:, : col + 1], window.lon[:, : col + 1])
                 self._pending.append(self._forecast(upto, t)[0])
@@ -211,7 +218,29 @@ class Forecaster:
         times = t + self.leads_s
         raw = self.forecast_xy(w.ue_ids, cur, times)
         disp = bound_speed(raw, self.leads_s[:, None], self.fleet.prediction.max_ue_speed_m_s)
+        box = self.seen_box(t) if self.fleet.prediction.clip_to_seen else None
+        if box is not None:
+            disp = bound_box(disp, cur, box[0], box[1], self.leads_s, box[2])
         return _Pending(w.ue_ids, t, cur, times, disp, np.full((*disp.shape[:2], 2), np.nan)), cur_ll
+
+    def seen_box(self, t: float) -> tuple[Array, Array, Array] | None:
+        """The box every fix seen in the last ``history_s`` before ``t`` fell in, in local metres, as (lo, hi)
+        corners, and the rates (m/s, >= 0) at which its four sides (lo x, lo y, hi x, hi y) moved out over
+        the last half of it; None until half a history has been seen. Why: in a bounded crowd (a venue, a
+        campus, random-waypoint walkers) people stop and turn before the edge of where anyone has been,
+        which a straight extrapolation does not know; a crowd on the move (everyone heading for the
+        station) pushes its box along, and the box's growth lets its front go on."""
+        H = self.fleet.prediction.history_s
+        while self._seen and self._seen[0][0] < t - H - 1e-6:
+            self._seen.popleft()
+        if not self._seen or self._seen[0][0] > t - H / 2:
+            return None
+        e = np.array(self._seen)
+        old = e[e[:, 0] <= t - H / 2]
+        now = np.array([e[:, 1].min(), e[:, 3].min(), e[:, 2].max(), e[:, 4].max()])
+        then = np.array([old[:, 1].min(), old[:, 3].min(), old[:, 2].max(), old[:, 4].max()])
+        growth = np.maximum(np.array([-1.0, -1.0, 1.0, 1.0]) * (now - then), 0.0) / (H / 2)
+        return now[:2], now[2:], growth
 
     # -- 2. the guard's record -------------------------------------------------------------
     def _outcome(self, ue_ids: tuple[str, ...], xy: Array, t: float) -> None:

@@ -222,3 +222,21 @@ def bound_speed(displacement_m: Array, lead_s: Array, max_speed_m_s: float) -> A
     scale = np.where(dist > limit, limit / np.maximum(dist, 1e-12), 1.0)
     out: Array = d * scale[..., None]
     return out
+
+
+def bound_box(
+    displacement_m: Array, current_xy: Array, lo_xy: Array, hi_xy: Array, lead_s: Array, growth_m_s: Array
+) -> Array:
+    """Clip each forecast (N, S, K, 2), a displacement from ``current_xy`` (N, 2), into the box ``lo_xy`` ..
+    ``hi_xy`` (2,) grown, at lead ``lead_s`` (S,), by ``growth_m_s`` (4,: the rates at which the lo x, lo y,
+    hi x and hi y sides have been moving out), and widened per UE to hold its current position: a forecast
+    stays inside the area the crowd is seen to fill, which follows a crowd on the move (a UE already
+    outside it is not pulled back, only kept from going farther out)."""
+    d = np.asarray(displacement_m, dtype=float)
+    cur = np.asarray(current_xy, dtype=float)[:, None, None, :]
+    g = np.asarray(growth_m_s, dtype=float)
+    lead = np.asarray(lead_s, dtype=float)[None, :, None, None]
+    lo = np.minimum(np.asarray(lo_xy, dtype=float) - g[:2] * lead, cur)
+    hi = np.maximum(np.asarray(hi_xy, dtype=float) + g[2:] * lead, cur)
+    out: Array = np.clip(cur + d, lo, hi) - cur
+    return out

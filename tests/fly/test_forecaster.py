@@ -58,7 +58,7 @@ def _trained_esn() -> EchoStateNetwork:
 @pytest.mark.parametrize("model", [ConstantVelocity(window_steps=10), _trained_esn()], ids=["cv", "esn"])
 def test_streaming_forecast_equals_the_batch_form(model: Predictor) -> None:
     """Fed period by period, the carried state predicts what the batch predictor predicts on all the fixes."""
-    fleet = _fleet(guard=False)
+    fleet = _fleet(guard=False, clip_to_seen=False)  # the raw forecasts, unbounded by the seen area
     grid = _grid(12, 700.0)
     ids, t, lat, lon = grid
     fc = Forecaster(model, fleet, fleet.geofence.fence())
@@ -159,3 +159,25 @@ def test_blend_moves_the_weight_to_the_predictor_that_is_right() -> None:
 def test_blend_needs_the_guard() -> None:
     with pytest.raises(Exception, match="blend: needs guard"):
         _fleet(guard=False, blend=["cv"])
+
+
+def test_forecasts_stay_in_the_area_the_crowd_fills_unless_it_moves_on() -> None:
+    """prediction.clip_to_seen: a walker heading for the edge of where anyone has been (a UE standing at
+    x = 500 m) is forecast to stop there; when the whole crowd moves east, its box moves with it and the
+    front's forecast goes on (constant velocity, 2 m per 3 s step, leads up to 57 s = 38 m)."""
+    fleet = _fleet(period_s=60.0, guard=False)  # history_s 300
+    k = np.arange(200)
+    walker = np.stack([2.0 * k, np.zeros(200)], axis=-1)  # x = 398 m at the last step, heading east
+    bounded = np.stack([walker, np.broadcast_to([420.0, 30.0], (200, 2))])
+    moving = np.stack([walker, walker + [-50.0, 30.0]])  # both east: the walker is the crowd's front
+    t = 1_700_000_000.0 + 3.0 * k
+    ahead = {}
+    for name, xy in (("bounded", bounded), ("moving", moving)):
+        fc = Forecaster(ConstantVelocity(window_steps=5), fleet, fleet.geofence.fence())
+        lat, lon = fc.frame.to_latlon(xy[..., 0], xy[..., 1])
+        pred = fc.decide(Window(("w", "o"), t, lat, lon), float(t[-1]))
+        planned = fc.frame.points_xy(pred.predicted_latlon[0, :, 0], pred.predicted_latlon[0, :, 1])
+        ahead[name] = planned[:, 0] - 398.0
+    want = 2.0 * np.round(sample_leads_s(fleet) / 3.0)  # cv's own forecast: 2 m per step of lead
+    assert np.allclose(ahead["moving"], want, atol=1e-6)
+    assert np.allclose(ahead["bounded"], np.minimum(want, 420.0 - 398.0), atol=1e-6)
