@@ -387,7 +387,7 @@ def status_row(link: UavLink | None, vid: str, error: str | None = None) -> dict
         "link_ok": link.link_ok(),
         "link_age_s": num(age, 2),
         "mode": t.flight_mode,
-        "armed": t.armed,
+        "armed": t.armed if t.armed_known() else None,  # None: no HEARTBEAT processed yet (Telemetry.armed_known)
         "in_air": t.in_air,
         "landed_state": t.landed_state,
         "lat": num(t.lat, 7),

@@ -226,3 +226,18 @@ def test_dialect_command_path_over_real_mavlink(tmp_path):
     assert rtl.ok and rtl.result == "ACCEPTED" and rtl.mav_result == 0
     assert not bad.ok and bad.mav_result == 1  # AUTO with an unknown sub-mode: TEMPORARILY_REJECTED, reported as such
     assert rx[0] == ("COMMAND_LONG", 176, (1.0, 4.0, 5.0), 0)  # what the vehicle received: PX4 AUTO.RTL
+
+
+def test_armed_is_unknown_until_a_heartbeat_period_after_telemetry_started() -> None:
+    """MAVSDK's Telemetry has its own armed flag, false until it processes a HEARTBEAT (1 Hz): `gcs ops status`
+    says "?" until one period of link has been heard after the plugin started, not "not armed"."""
+    from gcs.fly.vehicle import HEARTBEAT_PERIOD_S, Telemetry
+
+    t = Telemetry()
+    assert not t.armed_known()  # never connected
+    t.telemetry_since = t.heartbeat_at = 100.0  # discovery: the plugin starts
+    assert not t.armed_known()
+    t.heartbeat_at = 100.0 + HEARTBEAT_PERIOD_S / 2
+    assert not t.armed_known()
+    t.heartbeat_at = 100.0 + HEARTBEAT_PERIOD_S
+    assert t.armed_known()

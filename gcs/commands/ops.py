@@ -170,7 +170,7 @@ def status_summary(rows: list[dict[str, Any]]) -> str:
     bat = [r["battery_pct"] for r in up if r["battery_pct"] is not None]
     return (
         f"{len(rows)} vehicles: {len(up)} connected, {sum(r['link_ok'] for r in up)} link ok, "
-        f"{sum(r['armed'] for r in up)} armed, {sum(r['in_air'] for r in up)} in air; "
+        f"{sum(bool(r['armed']) for r in up)} armed, {sum(r['in_air'] for r in up)} in air; "
         + ", ".join(f"{m} {n}" for m, n in sorted(modes.items()))
         + (f"; battery min {min(bat):.0f}%" if bat else "")
     )
@@ -200,7 +200,7 @@ def _status_table(rows: list[dict[str, Any]]) -> list[str]:
         if r.get("last_text"):
             note = (note + "  " if note else "") + r["last_text"]
         out.append(
-            f"{r['id']:<{w}}  {r['mode']:<14} {'yes' if r['armed'] else 'no':<5} {'yes' if r['in_air'] else 'no':<4} "
+            f"{r['id']:<{w}}  {r['mode']:<14} {_armed_text(r['armed']):<5} {'yes' if r['in_air'] else 'no':<4} "
             f"{_f(r['lat'], '.6f'):>11} {_f(r['lon'], '.6f'):>12} {_f(r['rel_alt_m'], '.1f'):>6} {_f(r['battery_pct'], '.0f'):>6} "
             f"{_f(age, '.1f'):>6}  {note}"
         )
@@ -279,6 +279,10 @@ async def _run(args: argparse.Namespace, fleet: Any, vehicles: list[Any]) -> int
         await session.close()
 
 
+def _armed_text(armed: bool | None) -> str:
+    return "?" if armed is None else "yes" if armed else "no"
+
+
 async def _status(session: Any, args: argparse.Namespace) -> int:
     from gcs import ops
 
@@ -286,7 +290,8 @@ async def _status(session: Any, args: argparse.Namespace) -> int:
     await asyncio.gather(
         *(
             l.wait_for(
-                lambda t: t.position_at > 0 and t.battery_at > 0 and t.flight_mode != "UNKNOWN", min(args.wait, 5.0)
+                lambda t: t.position_at > 0 and t.battery_at > 0 and t.flight_mode != "UNKNOWN" and t.armed_known(),
+                min(args.wait, 5.0),
             )
             for l in links
         )

@@ -47,6 +47,10 @@ from .link import LinkError, MavLink, WedgedError
 __all__ = ["CommandResult", "Telemetry", "UavLink", "VehicleError", "WedgedError", "open_links", "failed"]
 
 
+#: MAVLink HEARTBEAT period (the spec: 1 Hz), with a little slack for jitter.
+HEARTBEAT_PERIOD_S = 1.2
+
+
 @dataclass
 class CommandResult:
     """Outcome of one vehicle call: never an exception, so a fleet-wide gather cannot lose a vehicle."""
@@ -106,11 +110,19 @@ class Telemetry:
     gps_at: float = -math.inf
     heartbeat_at: float = -math.inf
     heartbeats: int = 0
+    telemetry_since: float = math.inf  # when MAVSDK's Telemetry plugin started listening (monotonic)
     connected: bool = False
     status_texts: deque[tuple[float, str, str]] = field(default_factory=lambda: deque(maxlen=20))
 
     def link_age_s(self, now: float | None = None) -> float:
         return (time.monotonic() if now is None else now) - self.heartbeat_at
+
+    def armed_known(self) -> bool:
+        """Whether ``armed`` comes from a HEARTBEAT. MAVSDK's Telemetry keeps its own armed flag (false until
+        the first HEARTBEAT it processes), while the flight mode is the system's, known since discovery: right
+        after connecting, a flying vehicle reads "mode HOLD, not armed". One HEARTBEAT period (1 Hz, the
+        MAVLink rule) of link heard after the plugin started means one has been processed."""
+        return self.heartbeat_at >= self.telemetry_since + HEARTBEAT_PERIOD_S
 
     def snapshot(self) -> dict[str, Any]:
         now = time.monotonic()
@@ -347,6 +359,7 @@ class UavLink:
         system.subscribe_is_connected(on_connected)
         tel.connected = bool(system.is_connected())
         tel.heartbeat_at = now()  # discovery just heard it
+        tel.telemetry_since = tel.heartbeat_at
         self.refresh()
         _Refresher.of_running_loop().add(self)
 
