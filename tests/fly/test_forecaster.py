@@ -91,22 +91,30 @@ def test_a_window_shorter_than_the_period_rebuilds_from_the_window() -> None:
     assert fc.rebuilds == 2
 
 
-def test_the_guard_falls_back_to_reactive_where_forecasts_lose() -> None:
-    """UEs that reverse every period: constant velocity is always wrong, the guard learns to plan on the
-    current positions (factor 0); UEs on straight lines keep their forecast (factor 1)."""
-    fleet = _fleet(period_s=60.0)
-    n, steps = 6, 200
+def _shuttles_and_straights(fc: Forecaster) -> tuple[tuple[str, ...], Any]:
+    """Three UEs shuttling back and forth on 20-sample legs and three on straight lines (2 m a step), decided
+    every 60 s (20 samples) for 600 s: the UE ids and the last decision's Prediction."""
+    steps = 200
     k = np.arange(steps)
     phase = np.where((k // 20) % 2 == 0, k % 20, 20 - k % 20).astype(float)  # back and forth, 20-sample legs
     shuttle = np.stack([4.0 * phase, np.zeros(steps)], axis=-1)
     straight = np.stack([2.0 * k, np.zeros(steps)], axis=-1)
     xy = np.stack([shuttle + [i * 50.0, 0.0] for i in range(3)] + [straight + [0.0, 100.0 + 50 * i] for i in range(3)])
-    fc = Forecaster(ConstantVelocity(window_steps=5), fleet, fleet.geofence.fence())
     lat, lon = fc.frame.to_latlon(xy[..., 0], xy[..., 1])
-    ids = tuple(f"u{i}" for i in range(n))
+    ids = tuple(f"u{i}" for i in range(6))
     t = 1_700_000_000.0 + 3.0 * k
     for upto in range(19, steps, 20):
         pred = fc.decide(Window(ids, t[: upto + 1], lat[:, : upto + 1], lon[:, : upto + 1]), float(t[upto]))
+    return ids, pred
+
+
+def test_the_guard_falls_back_to_reactive_where_forecasts_lose() -> None:
+    """UEs that reverse every period: constant velocity is always wrong, the guard learns to plan on the
+    current positions (factor 0); UEs on straight lines keep their forecast (factor 1)."""
+    fleet = _fleet(period_s=60.0)
+    fc = Forecaster(ConstantVelocity(window_steps=5), fleet, fleet.geofence.fence())
+    ids, pred = _shuttles_and_straights(fc)
+    n = len(ids)
     assert fc.guard is not None
     factor = fc.guard.weights(list(ids), 10)
     # the shuttles turn one step after each decision: only the first lead (3 s) is right for them. A straight
@@ -127,18 +135,9 @@ def test_blend_moves_the_weight_to_the_predictor_that_is_right() -> None:
     not, so the weight moves to cv and the plan is cv's forecast; on shuttles neither is right beyond the
     first lead and the plan stays where the UEs are (both weights 0)."""
     fleet = _fleet(period_s=60.0, blend=["cv"])
-    n, steps = 6, 200
-    k = np.arange(steps)
-    phase = np.where((k // 20) % 2 == 0, k % 20, 20 - k % 20).astype(float)
-    shuttle = np.stack([4.0 * phase, np.zeros(steps)], axis=-1)
-    straight = np.stack([2.0 * k, np.zeros(steps)], axis=-1)
-    xy = np.stack([shuttle + [i * 50.0, 0.0] for i in range(3)] + [straight + [0.0, 100.0 + 50 * i] for i in range(3)])
     fc = Forecaster(LastPosition(), fleet, fleet.geofence.fence(), blend=[ConstantVelocity(window_steps=5)])
-    lat, lon = fc.frame.to_latlon(xy[..., 0], xy[..., 1])
-    ids = tuple(f"u{i}" for i in range(n))
-    t = 1_700_000_000.0 + 3.0 * k
-    for upto in range(19, steps, 20):
-        pred = fc.decide(Window(ids, t[: upto + 1], lat[:, : upto + 1], lon[:, : upto + 1]), float(t[upto]))
+    ids, pred = _shuttles_and_straights(fc)
+    n = len(ids)
     assert fc.guard is not None
     w = fc.guard.weights(list(ids), 10)  # (UEs, leads, [last, cv])
     assert w.shape == (n, 10, 2)
