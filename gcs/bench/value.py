@@ -65,7 +65,9 @@ class Scheme:
 
 #: Every scheme the bench knows, in print order. New planners add themselves here (a name and the
 #: fleet-file overrides that select them), and ``--schemes`` picks among them.
-MIDPOINT: dict[str, Any] = {"prediction": {"planner": "midpoint", "guard": False}}  # the paper's design
+MIDPOINT: dict[str, Any] = {
+    "prediction": {"planner": "midpoint", "guard": False, "clip_to_seen": False}
+}  # the paper's design
 GUARDED: dict[str, Any] = {"prediction": {"planner": "whole_period", "guard": True}}  # the fleet default
 
 SCHEMES: list[Scheme] = [
