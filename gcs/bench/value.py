@@ -104,6 +104,7 @@ DEFAULT_SCHEMES = (
 )
 ORACLE_CV_S = 9.0  # oracle-cv: the true displacement over this long after the decision gives the velocity
 HEADROOM_OF = "oracle-whole"
+DEFAULT_PLANNER = "esn+cv-guarded"  # the fleet files' planner: drawn thicker in --plot
 
 
 @dataclass(frozen=True)
@@ -602,13 +603,27 @@ def plot_value(res: dict[str, Any], schemes: Sequence[Scheme], out_png: str) -> 
     cols = min(3, n)
     rows = int(math.ceil(n / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.6 * rows), squeeze=False, sharex=True)
+    shown = [s for s in schemes if s.name not in ("reactive", "last")]  # both are the zero line
+    colours = plt.get_cmap("tab20")(np.linspace(0.0, 1.0, 20))[: len(shown)]  # one colour each, not a cycle of 10
     for ax, (scen, by_t) in zip(axes.ravel(), res.items()):
         ts = np.array([float(t) for t in by_t])
-        for s in schemes:
+        for s, colour in zip(shown, colours):
             d = np.array([by_t[t][s.name]["delta_pt"] for t in by_t])
             e = np.array([by_t[t][s.name]["se_pt"] for t in by_t])
             style = "--" if s.name.startswith("oracle") else "-"
-            ax.errorbar(ts, d, yerr=e, label=s.name, linestyle=style, marker="o", markersize=3, capsize=2)
+            width, colour = (2.4, "black") if s.name == DEFAULT_PLANNER else (1.2, colour)
+            ax.errorbar(
+                ts,
+                d,
+                yerr=e,
+                label=s.name,
+                color=colour,
+                linestyle=style,
+                linewidth=width,
+                marker="o",
+                markersize=3,
+                capsize=2,
+            )
         ax.axhline(0.0, color="grey", linewidth=0.7)
         ax.set_xscale("log")
         ax.minorticks_off()
@@ -619,7 +634,8 @@ def plot_value(res: dict[str, Any], schemes: Sequence[Scheme], out_png: str) -> 
         ax.set_ylabel("Δ coverage vs reactive (points)")
     for ax in axes.ravel()[n:]:
         ax.axis("off")
-    axes.ravel()[0].legend(fontsize=7, loc="best")
-    fig.tight_layout()
+    handles, labels = axes.ravel()[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0.0, 0.07, 1.0, 1.0))  # room for the legend under the panels
     fig.savefig(out_png, dpi=120)
     plt.close(fig)
