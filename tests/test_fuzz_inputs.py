@@ -267,6 +267,9 @@ FEED_ONLY = {  # the feed section is checked when the feed opens: by gcs fly (pl
     "csv feed without path": ({"feed.kind": "csv"}, "feed.path"),
     "csv feed path missing": ({"feed.kind": "csv", "feed.path": "/nonexistent/x.csv"}, "x.csv"),
     "synthetic crowd too big": ({"feed.ues": 100_000, "sample_interval_s": 0.05, "sample_window_s": 10.0}, "feed.ues"),
+    # predictor specs, likewise checked when gcs fly loads the predictors
+    "unknown model": ({"prediction.model": "bogus"}, "prediction.model: unknown predictor spec 'bogus'"),
+    "unknown blend": ({"prediction.blend": ["cv", "oracle"]}, "prediction.blend[1]: unknown predictor spec"),
 }
 
 

@@ -158,13 +158,16 @@ def main(args: argparse.Namespace) -> int:
     ex = DryFleet(fleet, log) if args.dry_run else LiveFleet(fleet, log)
     if not args.dry_run:
         quiet_mavsdk()
-    ctl = Controller(
-        fleet,
-        feed,
-        ex,
-        log,
-        RunOptions(periods=args.periods, cost=args.cost, predictor=args.predictor, on_period=printer(args.json)),
-    )
+    try:
+        ctl = Controller(
+            fleet,
+            feed,
+            ex,
+            log,
+            RunOptions(periods=args.periods, cost=args.cost, predictor=args.predictor, on_period=printer(args.json)),
+        )
+    except InputError as err:  # a fleet-file field the config could not check (a predictor spec): name the file
+        raise InputError(f"{args.fleet}: {err}" if str(err).startswith("prediction.") else str(err)) from None
     summary = run(ctl) if ui is None else run_with_view(ctl, ui, title=f"{fleet.name}: {log_path or 'no log file'}")
     done = f"{summary.periods} period(s) done"
     reason = summary.reason if summary.reason != done else "as asked"

@@ -123,8 +123,15 @@ class Controller:
         self.opt = options or RunOptions()
         step_ratio(fleet)  # fail early on an impossible lambda/step combination
         self.predictor_spec = self.opt.predictor or fleet.prediction.model
-        blend = [load_predictor(spec) for spec in fleet.prediction.blend]
-        self.forecaster = Forecaster(load_predictor(self.predictor_spec), fleet, fence_of(fleet.geofence), blend)
+        specs = [("--predictor" if self.opt.predictor else "prediction.model", self.predictor_spec)]
+        specs += [(f"prediction.blend[{i}]", spec) for i, spec in enumerate(fleet.prediction.blend)]
+        models = []
+        for where, spec in specs:  # each bad spec named by its field, in one line
+            try:
+                models.append(load_predictor(spec))
+            except InputError as err:
+                raise InputError(f"{where}: {err}") from None
+        self.forecaster = Forecaster(models[0], fleet, fence_of(fleet.geofence), models[1:])
         self.collector = Collector(fleet.sample_interval_s, fleet.sample_window_s, max_ues=fleet.feed.max_ues)
         self.fence = fence_of(fleet.geofence)  # the planner's own (cached) fence: built once per fleet
         self.frame = self.fence.local
