@@ -135,10 +135,8 @@ class Forecaster:
         self._fed_t: float | None = None  # feed time of the last fix given to the stream
         self._seen_t = -math.inf  # feed time of the last sample seen
         self._anchor: float | None = None  # a period boundary
-        self._pending: list[_Pending] = []
-        self._seen: deque[tuple[float, float, float, float, float]] = (
-            deque()
-        )  # (t, x min, x max, y min, y max)  # forecasts made at boundaries, collecting their outcome
+        self._pending: list[_Pending] = []  # forecasts made at boundaries, collecting their outcome
+        self._seen: deque[tuple[float, float, float, float, float]] = deque()  # per sample: t, x/y min/max
 
     # -- 1. streaming state ----------------------------------------------------------------
     def _on_clock(self, t: float) -> bool:
@@ -169,17 +167,23 @@ class Forecaster:
             self._fed_t, self.rebuilds = None, self.rebuilds + 1
         x, y = self.frame.to_xy(window.lat[:, new], window.lon[:, new])
         ids = np.asarray(window.ue_ids, dtype=object)
+        fixed = np.isfinite(x) & np.isfinite(y)
+        box = np.stack(  # the area the crowd fills, per sample (all at once): x min, x max, y min, y max
+            [np.where(fixed, x, np.inf).min(0), np.where(fixed, x, -np.inf).max(0)]
+            + [np.where(fixed, y, np.inf).min(0), np.where(fixed, y, -np.inf).max(0)],
+            axis=1,
+        )
         for j, col in enumerate(new):  # one vectorised step per sample, not per UE
             t = float(window.t_s[col])
-            ok = np.isfinite(x[:, j]) & np.isfinite(y[:, j])
+            ok = fixed[:, j]
             if self._on_clock(t):
                 if ok.any():
                     for stream in self.streams:
                         stream.update(list(ids[ok]), np.column_stack([x[ok, j], y[ok, j]]))
                 self._fed_t = t
             self._outcome(window.ue_ids, np.column_stack([x[:, j], y[:, j]]), t)
-            if ok.any():  # the area the crowd fills, one box per sample
-                self._seen.append((t, x[ok, j].min(), x[ok, j].max(), y[ok, j].min(), y[ok, j].max()))
+            if ok.any():
+                self._seen.append((t, *box[j].tolist()))
             if self._is_boundary(t) and (t_decide is None or t < t_decide - 1e-6):
                 upto = Window(window.ue_ids, window.t_s[: col + 1], window.lat[:, : col + 1], window.lon[:, : col + 1])
                 self._pending.append(self._forecast(upto, t)[0])
