@@ -1,13 +1,13 @@
 """``oracle-leg`` (gcs bench value): the truth until each UE's current leg ends, then held there.
 
 What is checked holds by construction, whatever the tuning: the generator's fixes are unchanged by the
-leg bookkeeping (digests of main at 9c7a722, before it existed), its leg ends are where the geometry says
+leg bookkeeping (reference fixes recorded before it existed), its leg ends are where the geometry says
 a leg ends, and the oracle plans on the truth before a known turn and on the turning point after it.
 """
 
 from __future__ import annotations
 
-import hashlib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,27 +15,23 @@ import pytest
 from gcs.data.synthetic import T0_S, generate, leg_ends
 from gcs.geo import LocalFrame
 
-# sha256 (first 16 hex) of lat then lon bytes of generate(37, 1500 s, seed 11, one kind), computed on main at
-# 9c7a722, before leg_ends existed: the crowds every test, bench and the shipped ESN use stay the same
-BEFORE_LEGS = {
-    "egress": "44f622e67af044ef",
-    "egress_late": "75c75fc6e18d5514",
-    "gauss_markov": "1ce63308bfc04d6b",
-    "group_vehicle": "b81e49a4569761b7",
-    "group_walker": "1f5853bf0df054b8",
-    "vehicle": "6a8901b8ca595d94",
-    "walker": "11aef1189aaa0231",
-}
+# generate(37, 1500 s, seed 11, one kind at a time) as the generator made it before leg_ends existed: for each
+# kind, lat and lon of all 37 UEs at every 20th fix, and each UE's mean over all 501 fixes (so a change at any fix
+# shows). Compared to 1e-11 deg (about 1 um): numpy's sin/cos/exp may differ in the last bit from one processor to
+# another (an ulp at 116 deg is 1.4e-14 deg, so this leaves 700 ulps), while any change to the generator's draws
+# or steps moves fixes by centimetres to metres.
+BEFORE_LEGS = Path(__file__).parent / "data" / "generate_before_legs.npz"
+KINDS = ("egress", "egress_late", "gauss_markov", "group_vehicle", "group_walker", "vehicle", "walker")
 
 
-def _digest(lat: np.ndarray, lon: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(lat).tobytes() + np.ascontiguousarray(lon).tobytes()).hexdigest()[:16]
-
-
-@pytest.mark.parametrize("kind", sorted(BEFORE_LEGS))
-def test_fixes_are_byte_identical_to_before_the_legs(kind):
+@pytest.mark.parametrize("kind", KINDS)
+def test_fixes_are_unchanged_by_the_legs(kind):
     tr = generate(37, 1500.0, seed=11, mix=((kind, 1.0),))
-    assert _digest(tr.lat_deg, tr.lon_deg) == BEFORE_LEGS[kind]
+    with np.load(BEFORE_LEGS) as ref:
+        for axis, got in (("lat", tr.lat_deg), ("lon", tr.lon_deg)):
+            got = got.reshape(37, 501)
+            np.testing.assert_allclose(got[:, ::20], ref[f"{kind}_{axis}_every20"], rtol=0, atol=1e-11)
+            np.testing.assert_allclose(got.mean(axis=1), ref[f"{kind}_{axis}_mean"], rtol=0, atol=1e-11)
     assert leg_ends(37, 1500.0, seed=11, mix=((kind, 1.0),)).shape == (37, 501)
 
 
