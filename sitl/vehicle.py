@@ -5,7 +5,10 @@ mavlink module) as MAVSDK 4.x talks to it:
 
 * HEARTBEAT from component 1: MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4,
   base_mode CUSTOM_MODE_ENABLED (+SAFETY_ARMED), PX4 custom_mode
-  ``main << 16 | sub << 24``.
+  ``main << 16 | sub << 24``. The first one comes :data:`FIRST_HEARTBEAT_S`
+  after the telemetry streams start, as on PX4, whose streams run before and
+  between heartbeats: a ground station must not take the first message of a
+  system for its identity.
 * Streams at PX4's "normal" mavlink-mode default rates (changeable with
   SET_MESSAGE_INTERVAL), and any of them once on MAV_CMD_REQUEST_MESSAGE.
 * Commands are always answered with a COMMAND_ACK; COMMAND_INT must use frame
@@ -68,6 +71,10 @@ SENSORS = (
     | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
     | mavlink.MAV_SYS_STATUS_PREARM_CHECK
 )
+
+#: Wall seconds from a vehicle's first telemetry to its first HEARTBEAT (PX4 SITL: MAVSDK saw the autopilot
+#: component about half a second before it could read its type).
+FIRST_HEARTBEAT_S = 0.5
 
 #: PX4 MAVLINK_MODE_NORMAL default stream rates (mavlink_main.cpp), Hz.
 DEFAULT_RATES_HZ: dict[int, float] = {
@@ -211,6 +218,7 @@ class SimVehicle:
         self.default_rates_hz = RATE_PROFILES[self.cfg.rates]
         self.intervals_s: dict[int, float] = {mid: 1.0 / hz for mid, hz in self.default_rates_hz.items()}
         self.next_due_s: dict[int, float] = {mid: 0.0 for mid in self.intervals_s}
+        self.next_due_s[mavlink.MAVLINK_MSG_ID_HEARTBEAT] = time.monotonic() + FIRST_HEARTBEAT_S
         self.commands: deque[Received] = deque(maxlen=2000)  # recent commands, for tests and logs
         self.statustexts: deque[str] = deque(maxlen=500)
         self.rx_counts: Counter[str] = Counter()  # message types received (what the ground sends)

@@ -19,7 +19,11 @@ per-system broadcast pings grow with the square of the fleet).
 
 Discovery never takes "the first autopilot": :meth:`MavLink.system` waits for
 the autopilot with *the* system id the fleet file names, and says which ids it
-heard instead when it is not there.
+heard instead when it is not there. Nor does it take the first message: real PX4
+streams telemetry from its autopilot component before and between heartbeats, so
+MAVSDK's ``has_autopilot()`` turns true before it has read a HEARTBEAT, while
+``autopilot_type()`` still says GENERIC. A system counts as found once its
+autopilot type is known (or has stayed generic for :data:`HEARTBEAT_GRACE_S`).
 """
 
 from __future__ import annotations
@@ -37,6 +41,9 @@ from .router import UdpRouter
 
 #: How often a vehicle waiting for its system id looks again (only while connecting).
 DISCOVERY_POLL_S = 0.1
+#: An autopilot sends a HEARTBEAT at least once a second (MAVLink's microservice rule); one whose type MAVSDK
+#: still reads as GENERIC this long after its first message really is a generic autopilot.
+HEARTBEAT_GRACE_S = 3.0
 #: MAVSDK runs every callback of a link (command ACKs, heartbeats, status texts) on one thread, and each
 #: needs the GIL. With Python's default 5 ms switch interval a busy event loop lets through ~200 callbacks/s
 #: and libmavsdk drops the rest ("a subscriber is not keeping up"); the interval is lowered to this.
@@ -73,6 +80,7 @@ class MavLink:
         self._mavsdk: Any = None
         self.router: UdpRouter | None = None  # udpin:// links: the service's own socket (gcs.fly.router)
         self._systems: dict[int, Any] = {}
+        self._first_heard: dict[int, float] = {}  # system id -> when MAVSDK first had its autopilot component
         self._users = 0
         self._closed = False
         self.transfers = asyncio.Semaphore(TRANSFERS_PER_LINK)  # bounds fence transfers on this link
@@ -150,7 +158,7 @@ class MavLink:
         while True:
             self._discover()
             system = self._systems.get(system_id)
-            if system is not None and system.has_autopilot():
+            if system is not None and self._identified(system_id, system):
                 return system
             if time.monotonic() >= deadline:
                 others = [s for s in self.heard() if s != system_id]
@@ -163,6 +171,15 @@ class MavLink:
                     f"(heard system ids {', '.join(map(str, others))})"
                 )
             await asyncio.sleep(DISCOVERY_POLL_S)
+
+    def _identified(self, system_id: int, system: Any) -> bool:
+        """MAVSDK has read this system's autopilot HEARTBEAT: its type is known, not only that it exists."""
+        if not system.has_autopilot():
+            return False
+        if system.autopilot_type().name != "GENERIC":
+            return True
+        first = self._first_heard.setdefault(system_id, time.monotonic())
+        return time.monotonic() - first >= HEARTBEAT_GRACE_S
 
     async def release(self, timeout_s: float = 5.0) -> None:
         """One vehicle is done with the link; the last one destroys the ``Mavsdk`` (not while wedged)."""
