@@ -173,8 +173,12 @@ class LiveFleet:
             return {"uav": vid, "kind": "wedged", "detail": f"{link.busy_threads} MAVSDK calls never returned"}
         if role is Role.ACTIVE and not link.link_ok():
             self.role[vid] = Role.LOST
-            return {"uav": vid, "kind": "link_lost", "detail": f"no heartbeat for {tel.link_age_s():.1f} s"}
-        if role is Role.ACTIVE and not (tel.health_ok and tel.in_air):
+            why = f"nothing heard for {tel.link_age_s():.1f} s" + ("" if tel.connected else " (MAVSDK: disconnected)")
+            return {"uav": vid, "kind": "link_lost", "detail": why}
+        if role in (Role.ACTIVE, Role.DEGRADED) and link.telemetry_fresh() and tel.armed_known() and not tel.armed:
+            self.role[vid] = Role.GROUNDED  # landed and disarmed, or an autopilot that restarted between heartbeats
+            return {"uav": vid, "kind": "grounded", "detail": f"disarmed on the ground: {self._relaunch(vid)}"}
+        if role is Role.ACTIVE and not (tel.health_ok and tel.in_air) and link.telemetry_fresh():
             self.role[vid] = Role.DEGRADED
             why = "no valid global position (GPS lost)" if not tel.health_ok else "no longer airborne"
             return {"uav": vid, "kind": "degraded", "detail": f"{why}: leaves the plan until healthy and airborne"}
@@ -198,19 +202,23 @@ class LiveFleet:
         if not (link.link_ok() and not tel.armed):  # disarmed: on the ground (the heartbeat says so at once)
             return []
         self.role[vid] = Role.GROUNDED
-        how = (
-            f"out of the plan until relaunched: `gcs ops preflight --fleet F --only {vid}`, then "
-            f"`gcs ops fence --fleet F --only {vid} --yes` and `gcs ops takeoff --fleet F --only {vid} --yes` "
-            "(from a ground station that can reach the link: this service holds its port)"
-        )
         return [
             {
                 "uav": vid,
                 "kind": "link_back",
                 "detail": "heard again, on the ground and disarmed (autopilot restarted?)",
             },
-            {"uav": vid, "kind": "grounded", "detail": how},
+            {"uav": vid, "kind": "grounded", "detail": self._relaunch(vid)},
         ]
+
+    @staticmethod
+    def _relaunch(vid: str) -> str:
+        """What an operator does to bring a grounded vehicle back (the service never relaunches one itself)."""
+        return (
+            f"out of the plan until relaunched: `gcs ops preflight --fleet F --only {vid}`, then "
+            f"`gcs ops fence --fleet F --only {vid} --yes` and `gcs ops takeoff --fleet F --only {vid} --yes` "
+            "(from a ground station that can reach the link: this service holds its port)"
+        )
 
     def tick(self, period: int, feed_t: float) -> list[dict[str, Any]]:
         """Safety watch, run often: link loss/return, low battery, wedged vehicles. Returns events to log."""

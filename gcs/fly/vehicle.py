@@ -49,6 +49,9 @@ __all__ = ["CommandResult", "Telemetry", "UavLink", "VehicleError", "WedgedError
 
 #: MAVLink HEARTBEAT period (the spec: 1 Hz), with a little slack for jitter.
 HEARTBEAT_PERIOD_S = 1.2
+#: Telemetry older than this says nothing about the vehicle's health now: silence is for the link-loss rule to
+#: judge. Longer than a heartbeat period, the link clock of links MAVSDK holds itself (TCP, serial).
+FRESH_TELEMETRY_S = 1.5
 
 
 @dataclass
@@ -414,7 +417,18 @@ class UavLink:
         return self._system is not None
 
     def link_ok(self) -> bool:
-        return self.connected and self.tel.link_age_s() <= self.fleet.timeouts.link_lost_s
+        """Heard within ``link_lost_s``, and MAVSDK still counts the system connected.
+
+        Two clocks, and the first to lapse wins: the link's (the router's latest datagram, or the heartbeat
+        callback) and MAVSDK's own heartbeat timeout. On real PX4 the second lapses first -- telemetry keeps
+        coming for up to a heartbeat period after the last HEARTBEAT -- and MAVSDK then resets the system's
+        health, which must read as a lost link, not as a lost GPS fix.
+        """
+        return self.connected and self.tel.connected and self.tel.link_age_s() <= self.fleet.timeouts.link_lost_s
+
+    def telemetry_fresh(self) -> bool:
+        """Telemetry was heard within :data:`FRESH_TELEMETRY_S`: what it says (health, airborne) is current."""
+        return self.tel.link_age_s() <= min(FRESH_TELEMETRY_S, self.fleet.timeouts.link_lost_s)
 
     def home_amsl_m(self) -> float:
         """Home altitude AMSL: the vehicle's HOME_POSITION when known, else the fleet file's."""

@@ -34,7 +34,10 @@ while [ $# -gt 0 ]; do
   esac
 done
 
-alive_px4() { [ -n "$1" ] && [ "$(ps -o comm= -p "$1" 2>/dev/null)" = "px4" ]; }
+# A px4 that is still running (a killed one may linger as a zombie until its parent reaps it).
+alive_px4() {
+  [ -n "$1" ] && [ "$(ps -o comm= -p "$1" 2>/dev/null)" = "px4" ] && [[ "$(ps -o stat= -p "$1" 2>/dev/null)" != Z* ]]
+}
 
 stop_started() {
   [ -f "$RUN_DIR/pids" ] || { echo "nothing to stop (no $RUN_DIR/pids)"; return 0; }

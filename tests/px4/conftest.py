@@ -55,7 +55,9 @@ class Px4Sitl:
 
     def launch(self, count: int, first: int = 0) -> None:
         args = ["bash", str(LAUNCHER), "--px4", str(self.build), "--count", str(count), "--first", str(first)]
-        subprocess.run([*args, "--home", HOME], env=self.env, check=True, capture_output=True, text=True)
+        done = subprocess.run([*args, "--home", HOME], env=self.env, capture_output=True, text=True)
+        if done.returncode != 0:
+            pytest.fail(f"the launcher failed ({done.returncode}): {done.stderr.strip()}")
 
     def pids(self) -> dict[int, int]:
         """Instance -> PID of its latest start, as the launcher recorded them."""

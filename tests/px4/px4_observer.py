@@ -49,8 +49,9 @@ class Seen:
     lat: float = math.nan
     lon: float = math.nan
     rel_alt_m: float = math.nan
-    track: list[tuple[float, float, float, float]] = field(default_factory=list)  # (t, lat, lon, rel_alt_m)
+    track: list[tuple[float, float, float, float]] = field(default_factory=list)  # (wall t, lat, lon, rel_alt_m)
     battery_pct: float = math.nan
+    battery_min_pct: float = math.inf  # the lowest it was seen at (PX4's simulated battery refills on disarm)
     gps_fix: int = -1
     texts: list[str] = field(default_factory=list)
     acks: list[tuple[int, int]] = field(default_factory=list)  # (command, result)
@@ -116,9 +117,10 @@ class Observer:
                 s.modes.append(s.mode)
         elif t == "GLOBAL_POSITION_INT":
             s.lat, s.lon, s.rel_alt_m = m.lat * 1e-7, m.lon * 1e-7, m.relative_alt * 1e-3
-            s.track.append((s.heard_at, s.lat, s.lon, s.rel_alt_m))
+            s.track.append((time.time(), s.lat, s.lon, s.rel_alt_m))
         elif t == "SYS_STATUS" and m.battery_remaining >= 0:
             s.battery_pct = float(m.battery_remaining)
+            s.battery_min_pct = min(s.battery_min_pct, s.battery_pct)
         elif t == "GPS_RAW_INT":
             s.gps_fix = int(m.fix_type)
         elif t == "STATUSTEXT":
@@ -186,8 +188,11 @@ class Observer:
             wire, ptype = struct.unpack("<f", struct.pack("<i", value))[0], mavlink.MAV_PARAM_TYPE_INT32
         else:
             wire, ptype = float(value), mavlink.MAV_PARAM_TYPE_REAL32
-        self.send(system_id, self._out.param_set_encode(system_id, 1, name.encode(), wire, ptype))
-        assert self.wait(lambda: name in s.params, timeout_s, 0.05), f"system {system_id}: no PARAM_VALUE for {name}"
+        deadline = time.monotonic() + timeout_s
+        while name not in s.params and time.monotonic() < deadline:  # the parameter protocol: resend until echoed
+            self.send(system_id, self._out.param_set_encode(system_id, 1, name.encode(), wire, ptype))
+            self.wait(lambda: name in s.params, 0.5, 0.05)
+        assert name in s.params, f"system {system_id}: no PARAM_VALUE for {name} within {timeout_s:g} s"
         return s.params[name]
 
     def fence(self, system_id: int, timeout_s: float = 10.0) -> list[tuple[float, float]]:
