@@ -115,6 +115,9 @@ def test_preflight_table_and_exit_code(faulty, capsys):
         items = sim.do(lambda s, sid=sid: [(i.command, i.lat_deg, i.lon_deg) for i in s.vehicle(sid).fence.items])
         assert [c for c, _, _ in items] == [POLY_IN] * len(want)
         assert [(round(a, 6), round(b, 6)) for _, a, b in items] == [(round(a, 6), round(b, 6)) for a, b in want]
+    # and the breach action is the fleet file's: geofence.action rtl is PX4's GF_ACTION 3 (geofence_params.c)
+    assert fleet.geofence.action == "rtl"
+    assert sim.do(lambda s: [int(s.vehicle(sid).params["GF_ACTION"]) for sid in (1, 2, 3)]) == [3, 3, 3]
 
     rc, out, _ = run(capsys, "ops", "preflight", "--fleet", str(path), "--only", "uav1,uav2,uav3", "--wait", "6")
     assert rc == 1

@@ -39,6 +39,11 @@ EPILOG = """examples:
   gcs bench fly --sizes 10,50,100,250 --links shared    # every vehicle on one UDP port (one MAVSDK link)
   gcs bench fly --sizes 10,50 --links own               # one port, one MAVSDK instance per vehicle
   gcs bench fly --sizes 3,10 --ui     # each size twice: operator view off, then on with a headless chromium
+  gcs bench fly --px4 px4-sitl-sih.tar.xz --sizes 3,12   # each size on the built-in SITL, then on real PX4 SIH
+
+--px4 DIR|TARBALL: a PX4 SITL build (build/px4_sitl_default/bin/px4) or its prebuilt tarball. Each size is flown
+twice in real time (--time-scale 1, PX4 runs on the wall clock): on the built-in simulator, then on as many PX4 SIH
+instances started by sitl/launch/px4_sih.sh (instances 9 and up share UDP 14549; at most 12).
 """
 
 SITL_MAIN = (
@@ -68,6 +73,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="own: a UDP port (and MAVSDK link) per vehicle; shared: all vehicles on one port (default own)",
     )
     p.add_argument("--json", action="store_true", help="print the results as JSON")
+    p.add_argument(
+        "--px4",
+        metavar="DIR|TARBALL",
+        help="also fly each size on real PX4 SIH instances from this build (real time; sizes up to 12)",
+    )
     p.add_argument(
         "--ui",
         action="store_true",
@@ -124,13 +134,77 @@ def _one(n: int, periods: int, scale: float, workdir: Path, links: str = "own", 
     if run.summary is None:
         return {
             "vehicles": n,
+            "autopilot": "built-in SITL",
             "links": links,
             "ready": 0,
             "error": run.failure[:300],
             "not_ready": {k: v.get("note") for k, v in pre.items()},
             "wall_s": run.wall_s,
         }
-    return {**_row(n, links, ui, recs, pre, run), "sim_cpu_pct": sim_cpu_pct}
+    return {**_row(n, links, ui, recs, pre, run), "sim_cpu_pct": sim_cpu_pct, "autopilot": "built-in SITL"}
+
+
+LAUNCHER = Path(__file__).resolve().parents[2] / "sitl" / "launch" / "px4_sih.sh"
+#: PX4 SITL: "Ready for takeoff" about 10 s after start, ~20 s for 12 instances on 2 cores.
+PX4_READY_S = 90.0
+
+
+def _one_px4(n: int, periods: int, px4: str, workdir: Path) -> dict:
+    """The same flight as :func:`_one` at ``--time-scale 1`` on ``n`` PX4 SIH instances started by the launcher."""
+    from gcs.bench.sim import process_cpu_s
+    from gcs.fly.log import FlightLog
+
+    fleet, _ = _px4_fleet(n, workdir)
+    run_dir = workdir / f"px4-{n}"
+    env = {**os.environ, "GCS_SITL_RUN_DIR": str(run_dir), "GCS_PYTHON": sys.executable}
+    home = f"{fleet.vehicles[0].home.lat},{fleet.vehicles[0].home.lon},{fleet.vehicles[0].home.alt_amsl_m}"
+    cmd = ["bash", str(LAUNCHER), "--px4", px4, "--count", str(n), "--home", home]
+    started = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    if started.returncode != 0:
+        return {"vehicles": n, "autopilot": "PX4 SIH", "links": "px4", "ready": 0, "error": started.stderr.strip()}
+    pids = [int(line.split()[1]) for line in (run_dir / "pids").read_text().splitlines()]
+    try:
+        logs = [run_dir / f"instance_{i}" / "out.log" for i in range(n)]
+        deadline = time.monotonic() + PX4_READY_S
+        while time.monotonic() < deadline and not all(
+            p.exists() and "Ready for takeoff" in p.read_text(errors="replace") for p in logs
+        ):
+            time.sleep(0.5)
+        log = FlightLog(workdir / f"flight-px4-{n}.jsonl")
+        cpu0 = sum(process_cpu_s(pid) for pid in pids)
+        run = _measured_flight(fleet, log, n, periods, 1.0, False)
+        px4_cpu_pct = 100.0 * (sum(process_cpu_s(pid) for pid in pids) - cpu0) / run.wall_s if run.wall_s else None
+    finally:
+        subprocess.run(["bash", str(LAUNCHER), "--stop"], env=env, capture_output=True)
+    recs = log.records
+    pre = next(r for r in recs if r["type"] == "preflight")["vehicles"]
+    if run.summary is None:
+        return {"vehicles": n, "autopilot": "PX4 SIH", "links": "px4", "ready": 0, "error": run.failure[:300]}
+    row = _row(n, "px4", False, recs, pre, run)
+    return {**row, "sim_cpu_pct": px4_cpu_pct, "autopilot": "PX4 SIH"}
+
+
+def _px4_fleet(n: int, workdir: Path) -> tuple[Fleet, Path]:
+    """The bench's demo fleet laid out as PX4 SITL instances 0..n-1 are: system id i+1, API link 14540+i (14549
+    from instance 9 up), homes 5 m apart eastward (the launcher's rule)."""
+    from gcs.config import parse_fleet
+    from gcs.fly.demo import CENTER, demo_fleet_dict
+    from gcs.geo import GEOD
+
+    if not 1 <= n <= 12:
+        from gcs.errors import InputError
+
+        raise InputError(f"--px4: sizes 1..12 (PX4 SITL instances the launcher starts at once), got {n}")
+    data = demo_fleet_dict([14540 + min(i, 9) for i in range(n)], ues=max(60, 10 * n))
+    for i, v in enumerate(data["vehicles"]):
+        lon = GEOD.fwd(CENTER[1], CENTER[0], 90.0, 5.0 * i)[0]
+        v["connection"] = f"udpin://127.0.0.1:{14540 + min(i, 9)}"
+        v["home"] = {"lat": CENTER[0], "lon": float(lon), "alt_amsl_m": 50.0}
+        v["autopilot"] = "px4"
+    data["timeouts"]["connect_s"] = 30.0 + n
+    path = workdir / f"fleet-px4-{n}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return parse_fleet(data), path
 
 
 def ground_ports(n: int) -> list[int]:
@@ -284,14 +358,23 @@ def main(args: argparse.Namespace) -> int:
         raise InputError(f"--sizes: expected comma-separated integers, got {args.sizes!r}") from None
     if not sizes or any(not 1 <= n <= 250 for n in sizes):
         raise InputError("--sizes: each size must be 1..250 (MAVLink system ids 1..254)")
+    if args.px4 is not None:
+        if not Path(args.px4).exists():
+            raise InputError(f"--px4 {args.px4}: no such file or directory (a PX4 SITL build or its tarball)")
+        if any(n > 12 for n in sizes):
+            raise InputError("--sizes: with --px4 each size must be 1..12 (PX4 SITL instances started at once)")
     quiet_mavsdk()
     rows = []
+    scale = 1.0 if args.px4 else args.time_scale  # PX4 runs on the wall clock: both flown in real time
     with tempfile.TemporaryDirectory(prefix="gcs-bench-fly-") as tmp:
         for n in sizes:
             print(f"bench fly: {n} vehicles ...", file=sys.stderr, flush=True)
-            rows.append(_one(n, args.periods, args.time_scale, Path(tmp), args.links))
+            rows.append(_one(n, args.periods, scale, Path(tmp), args.links))
             if args.ui:
-                rows.append(_one(n, args.periods, args.time_scale, Path(tmp), args.links, ui=True))
+                rows.append(_one(n, args.periods, scale, Path(tmp), args.links, ui=True))
+            if args.px4:
+                print(f"bench fly: {n} PX4 SIH instances ...", file=sys.stderr, flush=True)
+                rows.append(_one_px4(n, args.periods, str(Path(args.px4).resolve()), Path(tmp)))
     if args.json:
         print(json.dumps({"results": rows}, separators=(",", ":")))
         _exit_past_libmavsdk()
@@ -300,16 +383,16 @@ def main(args: argparse.Namespace) -> int:
         return "-" if x is None else f"{x:.1f}"
 
     print(
-        f"{'vehicles':>8} {'links':>6} {'operator view':>17} {'ready':>5} {'periods':>7} {'tick ms (med/max)':>18} {'plan alone ms':>14} "
+        f"{'autopilot':>13} {'vehicles':>8} {'links':>6} {'operator view':>17} {'ready':>5} {'periods':>7} {'tick ms (med/max)':>18} {'plan alone ms':>14} "
         f"{'ACK ms (med/max)':>17} {'accepted':>9} {'CPU %':>6} {'RSS MB':>7} {'no channel':>10} {'dropped cb':>10} "
         f"{'datagrams/s':>11} {'socket drops':>12} {'sim CPU %':>9}"
     )
     for r in rows:
         if "error" in r:
-            print(f"{r['vehicles']:>8} {r['links']:>6} {0:>5}  {r['error'][:150]}")
+            print(f"{r['autopilot']:>13} {r['vehicles']:>8} {r['links']:>6} {0:>5}  {r['error'][:150]}")
             continue
         print(
-            f"{r['vehicles']:>8} {r['links']:>6} {r['ui']:>17} {r['ready']:>5} {r['periods']:>7} "
+            f"{r['autopilot']:>13} {r['vehicles']:>8} {r['links']:>6} {r['ui']:>17} {r['ready']:>5} {r['periods']:>7} "
             f"{f(r['tick_latency_ms_median']) + '/' + f(r['tick_latency_ms_max']):>18} {f(r['plan_ms_median']):>14} "
             f"{f(r['ack_ms_median']) + '/' + f(r['ack_ms_max']):>17} {str(r['accepted']) + '/' + str(r['commands']):>9} "
             f"{f(r['service_cpu_pct']):>6} {f(r['rss_mb']):>7} {r['channel_errors']:>10} {r['dropped_callbacks']:>10} "
@@ -321,7 +404,7 @@ def main(args: argparse.Namespace) -> int:
         "its own process); RSS = peak so far; no channel = MAVSDK 'Could not get a MAVLink channel' messages; "
         "dropped cb = telemetry callbacks libmavsdk dropped because Python did not keep up; datagrams/s = received at "
         "the ground sockets over the whole run; socket drops = datagrams the kernel dropped there (buffer full); "
-        "sim CPU % = the simulator process (one asyncio thread: 100 = saturated)"
+        "sim CPU % = the simulator process (one asyncio thread: 100 = saturated), or all PX4 processes together"
     )
     _exit_past_libmavsdk()
     return 0

@@ -28,6 +28,12 @@ from .vehicle import CommandResult, Telemetry, UavLink, VehicleError, open_links
 _SETTLED = (Role.GROUNDED, Role.RETURNING, Role.WEDGED, Role.REFUSING)
 
 
+def _on_the_ground(tel: Telemetry) -> bool:
+    """Disarmed (a processed HEARTBEAT says so) and landed (EXTENDED_SYS_STATE says so): two messages agree, so
+    a state MAVSDK reset on a reconnection (disarmed, landed state unknown) is not taken for a landing."""
+    return tel.armed_known() and not tel.armed and tel.landed_state == "ON_GROUND"
+
+
 def alt_ok_m(alt_result: CommandResult, fleet: Fleet) -> float:
     """The height a takeoff climbs to: the fleet altitude if MIS_TAKEOFF_ALT was set, else PX4's default 2.5 m."""
     return fleet.altitude_m if alt_result.ok else 2.5
@@ -175,7 +181,7 @@ class LiveFleet:
             self.role[vid] = Role.LOST
             why = f"nothing heard for {tel.link_age_s():.1f} s" + ("" if tel.connected else " (MAVSDK: disconnected)")
             return {"uav": vid, "kind": "link_lost", "detail": why}
-        if role in (Role.ACTIVE, Role.DEGRADED) and link.telemetry_fresh() and tel.armed_known() and not tel.armed:
+        if role in (Role.ACTIVE, Role.DEGRADED) and link.telemetry_fresh() and _on_the_ground(tel):
             self.role[vid] = Role.GROUNDED  # landed and disarmed, or an autopilot that restarted between heartbeats
             return {"uav": vid, "kind": "grounded", "detail": f"disarmed on the ground: {self._relaunch(vid)}"}
         if role is Role.ACTIVE and not (tel.health_ok and tel.in_air) and link.telemetry_fresh():

@@ -417,18 +417,24 @@ class UavLink:
         return self._system is not None
 
     def link_ok(self) -> bool:
-        """Heard within ``link_lost_s``, and MAVSDK still counts the system connected.
+        """Heard within ``link_lost_s``, and not a system MAVSDK has given up on while it is silent.
 
-        Two clocks, and the first to lapse wins: the link's (the router's latest datagram, or the heartbeat
-        callback) and MAVSDK's own heartbeat timeout. On real PX4 the second lapses first -- telemetry keeps
-        coming for up to a heartbeat period after the last HEARTBEAT -- and MAVSDK then resets the system's
-        health, which must read as a lost link, not as a lost GPS fix.
+        Two clocks: the link's (the router's latest datagram, or the heartbeat callback) and MAVSDK's own
+        heartbeat timeout. On real PX4 the second lapses first -- telemetry goes on for up to a heartbeat period
+        after the last HEARTBEAT -- and MAVSDK then resets the system's health, which must read as a lost link,
+        not as a lost GPS fix. MAVSDK's word alone is not enough: on a starved machine it timed out systems
+        whose datagrams were still arriving (12 PX4 instances at load 11), so the link must also be silent for
+        a heartbeat period.
         """
-        return self.connected and self.tel.connected and self.tel.link_age_s() <= self.fleet.timeouts.link_lost_s
+        age = self.tel.link_age_s()
+        if not self.connected or age > self.fleet.timeouts.link_lost_s:
+            return False
+        return self.tel.connected or age <= HEARTBEAT_PERIOD_S
 
     def telemetry_fresh(self) -> bool:
-        """Telemetry was heard within :data:`FRESH_TELEMETRY_S`: what it says (health, airborne) is current."""
-        return self.tel.link_age_s() <= min(FRESH_TELEMETRY_S, self.fleet.timeouts.link_lost_s)
+        """What the telemetry says (health, airborne, armed) is current: heard within :data:`FRESH_TELEMETRY_S`,
+        and MAVSDK still holds the system (it resets a timed-out system's health and state)."""
+        return self.tel.connected and self.tel.link_age_s() <= min(FRESH_TELEMETRY_S, self.fleet.timeouts.link_lost_s)
 
     def home_amsl_m(self) -> float:
         """Home altitude AMSL: the vehicle's HOME_POSITION when known, else the fleet file's."""
@@ -607,6 +613,12 @@ class UavLink:
 
         want = fence_polygons(self.fleet)
         t0 = time.monotonic()
+        # where the vehicle is decides whether the autopilot will enforce the fence; right after connecting
+        # the first GLOBAL_POSITION_INT may not be in yet
+        await self.wait_for(lambda t: math.isfinite(t.lat) and math.isfinite(t.lon), self.fleet.timeouts.command_s)
+        outside = self._outside_new_fence()
+        if outside:
+            return CommandResult(self.id, "fence", False, "VEHICLE_OUTSIDE", 0.0, detail=outside)
         try:
             async with self.link.transfers:
                 (result, _ud) = await self.link.callback_call(
@@ -621,14 +633,60 @@ class UavLink:
         except Exception as err:
             return failed(self.id, "fence", err, t0, prefix="READBACK_")
         problem = fence_mismatch(want, got.polygons)
-        return CommandResult(
-            self.id,
-            "fence",
-            problem is None,
-            "SUCCESS" if problem is None else "MISMATCH",
-            time.monotonic() - t0,
-            detail=problem or f"{len(want)} polygon(s) read back equal",
+        if problem is not None:
+            return CommandResult(self.id, "fence", False, "MISMATCH", time.monotonic() - t0, detail=problem)
+        action = await self._apply_fence_action()
+        if not action.ok:
+            return CommandResult(self.id, "fence", False, action.result, time.monotonic() - t0, detail=action.detail)
+        detail = f"{len(want)} polygon(s) read back equal; {action.detail}"
+        return CommandResult(self.id, "fence", True, "SUCCESS", time.monotonic() - t0, detail=detail)
+
+    def _outside_new_fence(self) -> str | None:
+        """Why the fence must not be uploaded now: the vehicle is outside it (None: inside, or position unknown).
+
+        PX4 stores such a fence, reads it back equal, and then ignores it ("Geofence invalid, doesn't contain
+        current vehicle position", navigator): the vehicle would fly with no fence at all, and no breach action.
+        """
+        from ..fence import Fence
+
+        g, tel = self.fleet.geofence, self.tel
+        if not (math.isfinite(tel.lat) and math.isfinite(tel.lon)):
+            return None
+        ring = tuple((a, b) for a, b in g.inclusion)
+        raw = Fence(ring, tuple(tuple((a, b) for a, b in z) for z in g.exclusions), 0.0)
+        if bool(raw.contains(tel.lat, tel.lon)):
+            return None
+        return (
+            f"{self.id} is at {tel.lat:.6f},{tel.lon:.6f}, outside this fence: the autopilot would keep it unenforced "
+            "(bring the vehicle inside first, or fix geofence.inclusion/exclusions)"
         )
+
+    async def _apply_fence_action(self) -> CommandResult:
+        """The autopilot's own breach action set to the fleet's ``geofence.action``, and read back.
+
+        Without it the uploaded fence is enforced with whatever the autopilot was set to (PX4's default
+        ``GF_ACTION`` is hold, not the fleet file's rtl). ArduPilot's fence is also switched on (``FENCE_ENABLE``).
+        """
+        from mavsdk.plugins.param import Param, ParamError
+
+        params = dialect.get(self.stack).params
+        name, value = dialect.fence_action_param(self.stack, self.fleet.geofence.action)
+        wanted = [(name, value)] + ([(params.fence_enable, 1)] if params.fence_enable else [])
+        param = self._plugins.setdefault("param", Param(self._system))
+        t0, timeout_s = time.monotonic(), self.fleet.timeouts.command_s
+        for pname, pvalue in wanted:
+            try:
+                await self._blocking(param.set_param_int, pname, pvalue, timeout_s=timeout_s)
+                got = await self._blocking(param.get_param_int, pname, timeout_s=timeout_s)
+            except (TimeoutError, WedgedError, ParamError) as err:
+                return failed(self.id, "fence_action", err, t0, prefix="PARAM_")
+            if got != pvalue:
+                return CommandResult(
+                    self.id, "fence_action", False, "PARAM_MISMATCH", 0.0, detail=f"{pname} reads {got}"
+                )
+        set_text = ", ".join(f"{n} {v}" for n, v in wanted)
+        detail = f"{set_text} ({self.fleet.geofence.action} on breach)"
+        return CommandResult(self.id, "fence_action", True, "SUCCESS", time.monotonic() - t0, detail=detail)
 
     # ------------------------------------------------------------------ teardown
     async def close(self, timeout_s: float = 5.0) -> None:

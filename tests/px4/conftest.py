@@ -121,8 +121,8 @@ def fresh_px4(build: Path, tmp: Path, count: int, observer: Observer, ready_s: f
     return sitl
 
 
-def fleet_file(tmp: Path, base: str, **changes: object) -> Path:
-    """A copy of ``fleet_configs/BASE`` with top-level sections updated (dicts merged one level deep)."""
+def fleet_file(tmp: Path, base: str, name: str | None = None, **changes: object) -> Path:
+    """A copy of ``fleet_configs/BASE`` (as ``tmp/NAME``) with top-level sections updated (dicts merged one level)."""
     import yaml
 
     spec = yaml.safe_load((ROOT / "fleet_configs" / base).read_text())
@@ -131,7 +131,7 @@ def fleet_file(tmp: Path, base: str, **changes: object) -> Path:
             spec[key] = {**spec[key], **value}
         else:
             spec[key] = value
-    path = tmp / base
+    path = tmp / (name or base)
     path.write_text(yaml.safe_dump(spec, sort_keys=False))
     return path
 

@@ -2,18 +2,24 @@
 
 The instances boot fresh (empty dataman: no fence on board), so the fence read back by the observer is the one
 ``gcs ops fence`` uploaded. The flight sequence is takeoff, status, rtl, hold, land: hold is asked while PX4 is
-returning, so its AUTO.LOITER is the service's doing and not PX4's own state after a takeoff.
+returning, so its AUTO.LOITER is the service's doing and not PX4's own state after a takeoff. Then, on the
+same landed vehicles, ``gcs fly`` is interrupted with Ctrl-C while PX4 is still climbing.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import signal
+import subprocess
+import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 import yaml
-from conftest import Px4Sitl, fleet_file, fresh_px4, gcs
+from conftest import ROOT, Px4Sitl, fleet_file, fresh_px4, gcs
 from px4_observer import Observer
 
 from gcs.geo import distance_m
@@ -22,6 +28,7 @@ pytestmark = pytest.mark.px4
 
 IDS = [1, 2, 3]
 ALT_M = 15.0
+MAV_CMD_DO_REPOSITION = 192
 
 
 @pytest.fixture(scope="module")
@@ -36,6 +43,13 @@ def fleet(px4_build: Path, observer: Observer, tmp_path_factory: pytest.TempPath
 
 def ops(op: str, fleet: Path, *extra: str) -> dict:
     out = gcs("ops", op, "--fleet", str(fleet), "--json", *extra)
+    return json.loads(out.stdout)
+
+
+def ops_result(op: str, fleet: Path, *extra: str) -> dict:
+    """Like :func:`ops`, for a command expected to fail (exit 1, the rows say why)."""
+    out = gcs("ops", op, "--fleet", str(fleet), "--json", *extra, check=False)
+    assert out.returncode == 1, (out.returncode, out.stdout[-1000:], out.stderr[-1000:])
     return json.loads(out.stdout)
 
 
@@ -73,6 +87,8 @@ def test_takeoff_status_rtl_hold_land(fleet: Path, observer: Observer) -> None:
         assert distance_m(v["lat"], v["lon"], seen.lat, seen.lon) < 3.0  # the same place PX4 says it is
         assert abs(v["rel_alt_m"] - seen.rel_alt_m) < 2.0
 
+    breach_is_pxs_own_rtl(fleet, observer)
+
     for op, mode in (("rtl", "AUTO.RTL"), ("hold", "AUTO.LOITER")):
         res = ops(op, fleet, "--yes")
         assert res["ok"] and all(v["result"] == "ACCEPTED" for v in res["vehicles"]), res
@@ -86,3 +102,68 @@ def test_takeoff_status_rtl_hold_land(fleet: Path, observer: Observer) -> None:
     assert observer.wait(lambda: not any(observer.get(s).armed for s in IDS), 60)  # landed and disarmed
     for s in IDS:
         assert observer.get(s).rel_alt_m < 1.0
+
+
+def breach_is_pxs_own_rtl(fleet: Path, observer: Observer) -> None:
+    """A geofence breach is PX4's to act on, with the action the fleet file gives (``gcs ops fence`` sets it).
+
+    PX4 will not be led out of its fence: it refuses a reposition outside it ("Reposition is outside geofence")
+    and ignores a fence uploaded around a vehicle already outside ("Geofence invalid, doesn't contain current
+    vehicle position"), which is why ``gcs ops fence`` refuses that upload. So the breach is made with PX4's own
+    horizontal limit: uav1 is flown 120 m north by the observer (a second GCS), then ``GF_MAX_HOR_DIST`` is set to
+    60 m, and PX4 itself switches to AUTO.RTL: ``GF_ACTION`` 3, from ``geofence.action: rtl`` (PX4's default
+    would be 2, hold).
+    """
+    home = observer.get(1)
+    lat_n = home.lat + 120.0 / 111_320.0
+    done = observer.command(1, MAV_CMD_DO_REPOSITION, (-1.0, 1.0, 0.0, math.nan, lat_n, home.lon, 50.0 + ALT_M))
+    assert done == 0  # MAV_RESULT_ACCEPTED
+    assert observer.wait(lambda: distance_m(observer.get(1).lat, observer.get(1).lon, lat_n, home.lon) < 5.0, 40)
+    d_lat, d_lon = 60.0 / 111_320.0, 60.0 / 85_300.0
+    lat0, lon0 = 39.9845, 116.31606
+    box = [[lat0 - d_lat, lon0 - d_lon], [lat0 - d_lat, lon0 + d_lon], [lat0 + d_lat, lon0 + d_lon]]
+    ring = [*box, [lat0 + d_lat, lon0 - d_lon], list(box[0])]
+    small = fleet_file(
+        fleet.parent, "px4-sitl-3.yaml", name="small.yaml", altitude_m=ALT_M, geofence={"inclusion": ring}
+    )
+    res = ops_result("fence", small, "--yes", "--only", "uav1")
+    assert res["vehicles"][0]["result"] == "VEHICLE_OUTSIDE", res  # refused: PX4 would not enforce it
+    try:
+        assert observer.set_param(1, "GF_MAX_HOR_DIST", 60.0) == 60.0
+        assert observer.wait(lambda: observer.get(1).mode == "AUTO.RTL", 10), observer.get(1).modes[-4:]
+        assert observer.get(2).mode != "AUTO.RTL" and observer.get(3).mode != "AUTO.RTL"  # only the one outside
+    finally:
+        observer.set_param(1, "GF_MAX_HOR_DIST", 0.0)
+
+
+def test_sigint_during_takeoff_leaves_every_armed_vehicle_returning(fleet: Path, observer: Observer) -> None:
+    """Ctrl-C while PX4 is still climbing: the exit action (rtl) is acknowledged by, and flown on, every vehicle."""
+    assert observer.wait(lambda: not any(observer.get(s).armed for s in IDS), 30)  # landed by the test before
+    log = fleet.parent / "sigint.jsonl"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gcs.cli", "fly", "--fleet", str(fleet), "--log", str(log)],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        climbing = observer.wait(
+            lambda: all(observer.get(s).armed and observer.get(s).rel_alt_m > 2.0 for s in IDS), 60
+        )
+        assert climbing and all(observer.get(s).rel_alt_m < 0.8 * ALT_M for s in IDS)  # still taking off
+        t_int = time.time()
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out[-2000:]
+    assert observer.wait(lambda: all(observer.get(s).mode == "AUTO.RTL" for s in IDS), 10)
+    recs = [json.loads(line) for line in log.read_text().splitlines()]
+    exit_rec = next(r for r in recs if r["type"] == "exit")
+    assert exit_rec["action"] == "rtl" and exit_rec["wall_t"] - t_int < 5.0
+    assert sorted(exit_rec["results"]) == ["uav1", "uav2", "uav3"]
+    assert all(v["result"] == "ACCEPTED" for v in exit_rec["results"].values())
+    assert recs[-1]["type"] == "end"  # the log was closed, nothing lost
+    assert observer.wait(lambda: not any(observer.get(s).armed for s in IDS), 60)  # home and landed
