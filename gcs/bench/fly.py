@@ -163,8 +163,6 @@ def _bench_fleet(n: int, scale: float, workdir: Path, links: str) -> tuple[Fleet
     ports = ground_ports(n) if links == "own" else ground_ports(1) * n
     data = demo_fleet_dict(ports, ues=max(60, 10 * n), spacing_m=8.0)
     grid_homes(data, spacing_m=8.0)
-    for v in data["vehicles"]:
-        v["connection"] = v["connection"].replace("0.0.0.0", "127.0.0.1")
     data["timeouts"]["connect_s"] = 30.0 + n
     path = workdir / f"fleet-{n}.yaml"
     path.write_text(yaml.safe_dump(data))

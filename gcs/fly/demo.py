@@ -67,7 +67,7 @@ def demo_fleet_dict(
         {
             "id": f"uav{i + 1}",
             "system_id": i + 1,
-            "connection": f"udpin://0.0.0.0:{p}",
+            "connection": f"udpin://127.0.0.1:{p}",  # loopback: nothing off this host can feed the demo MAVLink
             "home": {"lat": lat0, "lon": lon0 + (i - (n - 1) / 2) * dlon_home, "alt_amsl_m": 50.0},
         }
         for i, p in enumerate(ports)

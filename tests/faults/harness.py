@@ -23,8 +23,6 @@ from gcs.fly.demo import demo_fleet_dict, free_udp_ports
 def loopback_fleet_dict(n: int = 3, **kw: Any) -> dict[str, Any]:
     """The controller's demo fleet, but every ground-side socket on 127.0.0.1 and short timeouts."""
     d = demo_fleet_dict(free_udp_ports(n), **kw)
-    for v in d["vehicles"]:
-        v["connection"] = v["connection"].replace("0.0.0.0", "127.0.0.1")
     d["timeouts"].update({"connect_s": 8.0, "command_s": 2.0})
     return d
 

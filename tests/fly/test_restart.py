@@ -28,8 +28,6 @@ def test_restarted_simulator_vehicles_are_reported_grounded_and_spoofing_warned(
 
     quiet_mavsdk()  # the source-address watch reads libmavsdk's log
     d = demo_fleet_dict(free_udp_ports(2))
-    for v in d["vehicles"]:
-        v["connection"] = v["connection"].replace("0.0.0.0", "127.0.0.1")
     fleet = parse_fleet(d, "<restart fleet>")
     log = FlightLog(tmp_path / "restart.jsonl")
     restarted: list = []

@@ -30,8 +30,6 @@ SHARED = ("uav1", "uav2", "uav3")
 def mixed_fleet():
     shared, own4, own5 = free_udp_ports(3)
     d = demo_fleet_dict([shared, shared, shared, own4, own5], period_s=30.0)
-    for v in d["vehicles"]:
-        v["connection"] = v["connection"].replace("0.0.0.0", "127.0.0.1")
     return parse_fleet(d, "<mixed fleet>")
 
 
