@@ -403,7 +403,7 @@ function drawMap(s) {
     const st = displayState(u), [sx, sy] = toScreen(u.x, u.y), c = STATE_COLORS[st] || "#ccc";
     ctx.beginPath(); ctx.moveTo(sx, sy - 8); ctx.lineTo(sx + 7, sy + 6); ctx.lineTo(sx, sy + 3); ctx.lineTo(sx - 7, sy + 6); ctx.closePath();
     ctx.fillStyle = c; ctx.fill(); ctx.strokeStyle = "#0b1015"; ctx.lineWidth = 1; ctx.stroke();
-    const extra = [u.alt != null ? `${u.alt.toFixed(0)} m` : null, u.batt != null ? `${u.batt.toFixed(0)}%` : null].filter(Boolean).join(" · ");
+    const extra = [u.alt != null ? `${fmt(u.alt)} m` : null, u.batt != null ? `${fmt(u.batt)}%` : null].filter(Boolean).join(" · ");
     if (!crowded) label(ctx, `${u.id}${extra ? "  " + extra : ""}`, sx + 10, sy - 6, "#e8eef5");
     if (st !== "flying" && st !== "arrived") label(ctx, crowded ? `${u.id} ${st}` : st, sx + 10, sy + 7, c);
   }
@@ -411,6 +411,7 @@ function drawMap(s) {
 }
 
 function label(ctx, text, x, y, color) {
+  text = clip(text);
   ctx.font = "11px system-ui, sans-serif";
   const w = ctx.measureText(text).width;
   ctx.fillStyle = "rgba(11,16,21,0.72)"; ctx.fillRect(x - 2, y - 10, w + 4, 13);
@@ -476,17 +477,42 @@ function drawTiles(ctx, ui, w, h) {
 // ---------------------------------------------------------------------------------- panels
 function fmt(x, d = 0) { return x == null || !isFinite(x) ? "–" : Number(x).toFixed(d); }
 function pct(x) { return x == null || !isFinite(x) ? "–" : `${(100 * x).toFixed(1)}%`; }
-function esc(t) { return String(t ?? "").replace(/[&<>"']/g, (c) => `&#${c.charCodeAt(0)};`); }
+const TEXT_MAX = 200;            // a log string longer than this is shown cut, with "…"
+function clip(t) { const v = String(t ?? ""); return v.length > TEXT_MAX ? v.slice(0, TEXT_MAX) + "…" : v; }
+
+// Every log-derived string reaches the page as text (DOM nodes, textContent), never as markup, and every
+// style through the CSSOM (element.style), which the page's Content-Security-Policy allows.
+function h(tag, cls, ...kids) {
+  const e = document.createElement(tag);
+  if (cls) e.className = cls;
+  for (const k of kids) if (k != null) e.append(k instanceof Node ? k : clip(k));
+  return e;
+}
+
+function battery(pctValue) {
+  if (pctValue == null || !isFinite(pctValue)) return h("td", "", "–");
+  const v = Math.max(0, Math.min(100, Number(pctValue)));
+  const bar = h("i", v < 30 ? "low" : v < 50 ? "mid" : "");
+  bar.style.width = `${v}%`;
+  return h("td", "", h("span", "batt", bar), `${fmt(pctValue)}%`);
+}
 
 function drawFleet(s) {
   const rows = Object.values(s.uav).map((u) => {
     const st = displayState(u), c = u.cmd;
-    const b = u.batt == null ? "–" : `<span class="batt"><i style="width:${Math.max(0, Math.min(100, u.batt))}%;background:${u.batt < 30 ? "var(--bad)" : u.batt < 50 ? "var(--warn)" : "var(--ok)"}"></i></span>${fmt(u.batt)}%`;
-    const cmd = c ? `${c.cmd === "reposition" ? "" : esc(c.cmd) + " "}<span class="${c.ok ? "res-ok" : "res-bad"}">${esc(c.result)}</span>` +
-      `${c.latency_ms != null ? ` <span class="dim">${fmt(c.latency_ms)} ms</span>` : ""} <span class="dim">#${c.period}</span>` : "–";
-    return `<tr data-uav="${esc(u.id)}" data-state="${st}"><td>${esc(u.id)}</td><td><span class="st st-${st}">${st}</span></td><td class="num">${fmt(u.alt, 1)}</td><td>${b}</td><td>${cmd}</td></tr>`;
+    const cmd = h("td", "");
+    if (c) {
+      if (c.cmd !== "reposition") cmd.append(clip(c.cmd), " ");
+      cmd.append(h("span", c.ok ? "res-ok" : "res-bad", c.result));
+      if (c.latency_ms != null) cmd.append(" ", h("span", "dim", `${fmt(c.latency_ms)} ms`));
+      cmd.append(" ", h("span", "dim", `#${clip(c.period)}`));
+    } else cmd.append("–");
+    const tr = h("tr", "", h("td", "", u.id), h("td", "", h("span", STATE_COLORS[st] ? `st st-${st}` : "st", st)),
+      h("td", "num", fmt(u.alt, 1)), battery(u.batt), cmd);
+    tr.dataset.uav = clip(u.id); tr.dataset.state = clip(st);
+    return tr;
   });
-  $("fleet").tBodies[0].innerHTML = rows.join("");
+  $("fleet").tBodies[0].replaceChildren(...rows);
 }
 
 function clockOf(e) {
@@ -495,8 +521,8 @@ function clockOf(e) {
 
 function drawEvents(s) {
   const items = s.events.slice().reverse().map((e) =>
-    `<li class="ev-${e.level}"><span class="t">${clockOf(e)}</span><span class="kind">${esc(e.kind)}${e.uav ? " · " + esc(e.uav) : ""}</span><span>${esc(e.detail)}</span></li>`);
-  $("events").innerHTML = items.join("");
+    h("li", `ev-${e.level}`, h("span", "t", clockOf(e)), h("span", "kind", `${clip(e.kind)}${e.uav ? " · " + clip(e.uav) : ""}`), h("span", "", e.detail)));
+  $("events").replaceChildren(...items);
   $("ev-count").textContent = `(${s.events.length})`;
 }
 
@@ -508,13 +534,15 @@ function drawPeriod(s) {
   const byTarget = new Map((p.targets || []).map((t) => [t.id, t]));
   let dist = 0, energy = 0;
   const rows = s.periodCmds.map((c) => {
-    dist += c.distance_m || 0; energy += c.energy_j || 0;
+    dist += Number(c.distance_m) || 0; energy += Number(c.energy_j) || 0;
     const t = byTarget.get(c.target);
-    return `<tr><td>${esc(c.uav)}</td><td>${ll(c.from_latlon)}</td><td>${ll([c.lat, c.lon])}</td><td class="num">${fmt(c.distance_m, 1)}</td>` +
-      `<td class="num">${fmt((c.energy_j || 0) / 1e3, 2)}</td><td class="num">${t ? t.ues_covered : "–"}</td><td class="${c.ok ? "res-ok" : "res-bad"}">${esc(c.result)}</td></tr>`;
+    return h("tr", "", h("td", "", c.uav), h("td", "", ll(c.from_latlon)), h("td", "", ll([c.lat, c.lon])),
+      h("td", "num", fmt(c.distance_m, 1)), h("td", "num", fmt((c.energy_j || 0) / 1e3, 2)),
+      h("td", "num", t ? t.ues_covered : "–"), h("td", c.ok ? "res-ok" : "res-bad", c.result));
   });
-  $("period").tBodies[0].innerHTML = rows.join("");
-  $("period").tFoot.innerHTML = `<tr><td>total</td><td></td><td></td><td class="num">${fmt(dist, 1)}</td><td class="num">${fmt(energy / 1e3, 2)}</td><td></td><td></td></tr>`;
+  $("period").tBodies[0].replaceChildren(...rows);
+  $("period").tFoot.replaceChildren(h("tr", "", h("td", "", "total"), h("td"), h("td"), h("td", "num", fmt(dist, 1)),
+    h("td", "num", fmt(energy / 1e3, 2)), h("td"), h("td")));
   const pred = s.prediction && s.prediction.period === p.period ? ` · predicted ${fmt(s.prediction.lead_s)} s ahead, mean shift ${fmt(s.prediction.mean_shift_m)} m` : "";
   $("period-head").textContent = `Period ${p.period} · feed t=${fmt(p.feed_t - (s.t0 ?? p.feed_t))} s · coverage ${pct(p.coverage_ratio)} (planned on ${p.period ? "predicted" : "current"} UEs) · plan ${fmt(p.plan_ms, 1)} ms${pred}`;
   $("period-notes").textContent = [...(p.notes || []), p.skipped || ""].filter(Boolean).map((n) => `note: ${n}`).join("  ");
