@@ -21,6 +21,7 @@ import multiprocessing
 import os
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,8 @@ from .records import Frame, to_ui
 
 #: Records kept per browser before the oldest is dropped (a period of a 50-vehicle run is ~200 records).
 QUEUE_SIZE = 2000
+#: Browsers streamed to at once; one more drops the oldest (counted in ``Hub.evicted``).
+MAX_SUBSCRIBERS = 32
 _HEAVY = frozenset({"ues", "prediction", "start"})
 _REPORT_AFTER = frozenset({"plan", "end"})
 
@@ -45,6 +48,15 @@ class Subscriber:
     def __init__(self, maxsize: int) -> None:
         self.queue: asyncio.Queue[str] = asyncio.Queue(maxsize)
         self.dropped = 0
+        self.closed = False  # dropped by the hub (too many browsers): its stream ends
+        self.on_close: Callable[[], object] | None = None  # the server's way to end the stream at once
+
+    def close(self) -> None:
+        """End this browser's stream: its reader wakes (an empty message) and sees ``closed``."""
+        self.closed = True
+        self.put("")
+        if self.on_close is not None:
+            self.on_close()
 
     def put(self, msg: str) -> None:
         while self.queue.full():
@@ -67,12 +79,15 @@ class Hub:
         self,
         *,
         queue_size: int = QUEUE_SIZE,
+        max_subscribers: int = MAX_SUBSCRIBERS,
         report: bool = True,
         report_only_watched: bool = False,
         defer_s: float = 0.0,
         report_path: str | Path | None = None,
     ) -> None:
         self.queue_size = queue_size
+        self.max_subscribers = max_subscribers
+        self.evicted = 0  # browsers dropped to make room for a newer one
         # live runs: start projecting a burst of records (a period boundary: ues, prediction, plan, commands)
         # this long after its first record, so the hub's work falls after the period's commands are out
         self.defer_s = defer_s
@@ -90,7 +105,7 @@ class Hub:
         self.published = 0
         self._pending: list[dict[str, Any]] = []
         self._wake = asyncio.Event()
-        self._subs: set[Subscriber] = set()
+        self._subs: dict[Subscriber, None] = {}  # oldest first
         self._report_dirty = asyncio.Event()
         self._report_idle = asyncio.Event()
         self._report_idle.set()
@@ -119,12 +134,17 @@ class Hub:
     def subscribe(self) -> tuple[list[str], Subscriber]:
         """The backlog so far and a queue of everything after it (no gap, no overlap: no await in between)."""
         sub = Subscriber(self.queue_size)
-        self._subs.add(sub)
+        while len(self._subs) >= self.max_subscribers:
+            oldest = next(iter(self._subs))
+            self.unsubscribe(oldest)
+            oldest.close()
+            self.evicted += 1
+        self._subs[sub] = None
         self._watched.set()
         return list(self.backlog), sub
 
     def unsubscribe(self, sub: Subscriber) -> None:
-        self._subs.discard(sub)
+        self._subs.pop(sub, None)
         if not self._subs:
             self._watched.clear()
 
