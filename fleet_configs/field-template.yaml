@@ -69,6 +69,9 @@ prediction:
 feed:
   kind: udp                 # UE fixes as JSON lines, one per datagram
   bind: 127.0.0.1:47800     # CHANGE to the interface your UE gateway sends to
+  # Off loopback, anyone who can reach the port can report UEs: sign the datagrams (docs/ops.md, "The UE feed")
+  # key_file: /etc/gcs/feed.keys   # PRODUCER KEY lines (openssl rand -hex 32), readable by the service only
+  # allow_from: [10.1.0.7]         # and/or only these senders
 
 timeouts:
   connect_s: 60.0

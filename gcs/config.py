@@ -317,6 +317,28 @@ class Feed(_Strict):
     max_datagram_bytes: Annotated[int, Field(ge=64, le=65507)] = 8192
     # geolife: every trip starts together; True also moves each trip (rigidly) to start in the fleet's area
     recentre: bool = True
+    # udp: a file of `PRODUCER KEY` lines (KEY: 32+ hex digits); when set, only datagrams signed by one of
+    # those producers (HMAC-SHA256, a counter that only goes up) are read (docs/ops.md)
+    key_file: str | None = None
+    # udp: only datagrams from these addresses or networks (e.g. [10.1.0.0/24, 127.0.0.1]); empty: any
+    allow_from: list[str] = []
+    # udp: a UE's fix more than this many seconds further ahead of the receive clock than its previous one was
+    # is `implausible` (a fix stamped in the future would drop its next true fixes as `time_backwards`)
+    max_ahead_s: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 2.0
+
+    @field_validator("allow_from")
+    @classmethod
+    def _networks(cls, v: list[str]) -> list[str]:
+        import ipaddress
+
+        for i, net in enumerate(v):
+            try:
+                ipaddress.ip_network(net, strict=False)
+            except ValueError:
+                raise ValueError(
+                    f"allow_from[{i}]: {net!r} is not an IP address or network (e.g. 10.1.0.0/24)"
+                ) from None
+        return v
 
 
 class Timeouts(_Strict):

@@ -43,8 +43,20 @@ class DropCounter:
     accepted: int = 0
     dropped: Counter[str] = field(default_factory=Counter)
     forget_s: float = math.inf
+    #: The plausibility gate (a live feed sets it): a UE's fix is ``implausible`` when it lies further from
+    #: the UE's previous fix than this speed allows over their time difference (plus ``slack_m`` of GPS error),
+    #: or when its stamp runs more than ``max_ahead_s`` further ahead of the receive clock than the previous
+    #: one did (a fix stamped in the future would drop the UE's next true fixes as ``time_backwards``).
+    max_speed_m_s: float = math.inf
+    max_ahead_s: float = math.inf
+    slack_m: float = 50.0
     _last_t: OrderedDict[str, float] = field(default_factory=OrderedDict, repr=False)  # least recently heard first
     _newest_t: float = field(default=-math.inf, repr=False)
+    #: this many implausible fixes in a row that agree with each other re-anchor the UE's track there (a UE
+    #: whose first fix was the spoofed one is not held by it for ever; one spoofed fix never moves a UE)
+    reanchor_after: int = 3
+    _track: dict[str, tuple[float, float, float, float]] = field(default_factory=dict, repr=False)
+    _cand: dict[str, tuple[tuple[float, float, float, float], int]] = field(default_factory=dict, repr=False)
 
     def drop(self, reason: str, n: int = 1) -> None:
         """Count ``n`` records that never became a fix."""
@@ -66,14 +78,49 @@ class DropCounter:
             if self._last_t[oldest] >= horizon:
                 break
             del self._last_t[oldest]
+            self._track.pop(oldest, None)
+            self._cand.pop(oldest, None)
 
     @property
     def tracked(self) -> int:
         """UE ids whose last time is remembered."""
         return len(self._last_t)
 
-    def admit(self, obj: Any) -> Fix | None:
-        """Validate one raw record; the :class:`Fix`, or ``None`` after counting why not."""
+    @property
+    def gated(self) -> bool:
+        return self.max_speed_m_s < math.inf or self.max_ahead_s < math.inf
+
+    def _plausible(self, prev: tuple[float, float, float, float], fix: Fix, received_at: float) -> bool:
+        """Is ``fix`` a possible next fix after ``prev`` (lat, lon, t, received)?"""
+        lat, lon, t, prev_received = prev
+        dt = fix.t - t
+        if dt <= 0 or dt - (received_at - prev_received) > self.max_ahead_s:
+            return False
+        return approx_distance_m(lat, lon, fix.lat, fix.lon) <= self.max_speed_m_s * dt + self.slack_m
+
+    def _gate(self, fix: Fix, received_at: float) -> bool:
+        """The plausibility gate: True to accept ``fix`` (and make it the UE's track)."""
+        here = (fix.lat, fix.lon, fix.t, received_at)
+        prev = self._track.get(fix.ue_id)
+        if prev is None or self._plausible(prev, fix, received_at):
+            self._track[fix.ue_id] = here
+            self._cand.pop(fix.ue_id, None)
+            return True
+        cand = self._cand.get(fix.ue_id)
+        n = cand[1] + 1 if cand is not None and self._plausible(cand[0], fix, received_at) else 1
+        if n >= self.reanchor_after:  # a consistent track of its own: the old one was the wrong one
+            self._track[fix.ue_id] = here
+            self._cand.pop(fix.ue_id, None)
+            return True
+        self._cand[fix.ue_id] = (here, n)
+        return False
+
+    def admit(self, obj: Any, received_at: float | None = None) -> Fix | None:
+        """Validate one raw record; the :class:`Fix`, or ``None`` after counting why not.
+
+        ``received_at``: when a live feed received it (its clock); with the plausibility gate set, the fix
+        is also checked against the UE's previous one.
+        """
         try:
             fix = obj if isinstance(obj, Fix) else parse_fix(obj)
         except BadFix as err:
@@ -83,6 +130,9 @@ class DropCounter:
         if last is not None and fix.t <= last:
             self.drop("time_backwards" if fix.t < last else "duplicate_time")
             return None
+        if self.gated and not self._gate(fix, fix.t if received_at is None else received_at):
+            self.drop("implausible")
+            return None
         self._remember(fix.ue_id, fix.t)
         self.received += 1
         self.accepted += 1
@@ -90,6 +140,13 @@ class DropCounter:
 
     def as_dict(self) -> dict[str, Any]:
         return {"received": self.received, "accepted": self.accepted, "dropped": dict(sorted(self.dropped.items()))}
+
+
+def approx_distance_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
+    """Equirectangular distance: within 0.5 % of the geodesic over tens of km, and cheap enough per fix."""
+    k = math.cos(math.radians(0.5 * (lat1 + lat2)))
+    dlon = (lon2 - lon1 + 180.0) % 360.0 - 180.0
+    return 6_371_008.8 * math.radians(math.hypot(lat2 - lat1, k * dlon))
 
 
 class FixFeed:

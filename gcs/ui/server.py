@@ -38,6 +38,7 @@ from urllib.parse import urlsplit
 from aiohttp import web
 
 from ..errors import InputError
+from ..feed.udp import is_loopback
 from .hub import Hub
 
 DEFAULT_BIND = "127.0.0.1:8787"
@@ -69,15 +70,6 @@ class UiOptions:
     @property
     def loopback(self) -> bool:
         return is_loopback(self.host)
-
-
-def is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host.strip("[]")).is_loopback
-    except ValueError:
-        return False  # a host name: it may resolve anywhere
 
 
 _HOST_NAME = re.compile(r"[A-Za-z0-9.-]{1,253}")
