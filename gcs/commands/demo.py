@@ -65,10 +65,10 @@ def main(args: argparse.Namespace) -> int:
     from gcs.fly.vehicle import quiet_mavsdk
     from gcs.textio import PLOT_SUFFIXES, output_path
     from gcs.ui.live import live_view
-    from gcs.ui.server import ui_options
+    from gcs.ui.server import options_of
 
     _check_sizes(args)
-    ui = ui_options(args.ui, args.ui_token, args.tiles) if args.ui is not None else None
+    ui = options_of(args) if args.ui is not None else None
     output_path(args.log, "flight log")
     if args.plot:
         output_path(args.plot, "plot", PLOT_SUFFIXES)

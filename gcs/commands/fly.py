@@ -137,10 +137,10 @@ def main(args: argparse.Namespace) -> int:
     from gcs.fly.log import FlightLog
     from gcs.fly.vehicle import quiet_mavsdk
     from gcs.ui.live import run_with_view
-    from gcs.ui.server import ui_options
+    from gcs.ui.server import options_of
 
     fleet = load_fleet(args.fleet)
-    ui = ui_options(args.ui, args.ui_token, args.tiles) if args.ui is not None else None
+    ui = options_of(args) if args.ui is not None else None
     if args.periods is not None and args.periods < 0:
         raise InputError(f"--periods: must be >= 0, got {args.periods}")
     kind, arg = parse_feed_arg(args.feed) if args.feed else (None, None)

@@ -13,7 +13,8 @@ from pathlib import Path
 EPILOG = """examples:
   gcs view flight.jsonl                      # then open http://127.0.0.1:8787/
   gcs view demo-flight.jsonl --ui 127.0.0.1:9000
-  gcs view flight.jsonl --ui 0.0.0.0:8787 --ui-token auto   # on the network: token required
+  gcs view flight.jsonl --ui 0.0.0.0:8787 --ui-token auto --ui-cert gcs.crt --ui-key gcs.key
+                                             # on the network: a token and TLS
 
 Serves the same page `gcs fly --ui` shows live, from the records of LOG. A log
 whose run was killed (no 'end' record, a torn last line) loads up to its last
@@ -42,9 +43,9 @@ def main(args: argparse.Namespace) -> int:
     from gcs.fly.log import read_log
     from gcs.ui.hub import Hub
     from gcs.ui.records import Frame
-    from gcs.ui.server import serve, ui_options
+    from gcs.ui.server import options_of, serve
 
-    opts = ui_options(args.ui, args.ui_token, args.tiles)
+    opts = options_of(args)
     contents = read_log(args.log)
     start = contents.first("start")
     if start is None:

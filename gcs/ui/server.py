@@ -25,6 +25,7 @@ import logging
 import re
 import resource
 import secrets
+import ssl
 import sys
 import time
 from collections import OrderedDict
@@ -66,6 +67,7 @@ class UiOptions:
     port: int
     token: str | None = None
     tiles: str | None = None
+    tls: ssl.SSLContext | None = None  # HTTPS with --ui-cert/--ui-key
 
     @property
     def loopback(self) -> bool:
@@ -120,8 +122,41 @@ def check_tiles(template: str | None) -> str | None:
     return template
 
 
-def ui_options(bind: str, token: str | None, tiles: str | None) -> UiOptions:
-    """Check the command-line choices; refuse a non-loopback bind without a token (one line, exit 2)."""
+def tls_context(cert: str | None, key: str | None) -> ssl.SSLContext | None:
+    """A server TLS context from a PEM certificate (chain) and its private key; one-line errors."""
+    if cert is None and key is None:
+        return None
+    if cert is None or key is None:
+        raise InputError("--ui-cert and --ui-key go together (a PEM certificate and its private key)")
+    ctx = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
+    ctx.minimum_version = ssl.TLSVersion.TLSv1_2
+    for flag, path in (("--ui-cert", cert), ("--ui-key", key)):
+        try:
+            with open(path, "rb"):
+                pass
+        except OSError as err:
+            raise InputError(f"{flag} {path}: {err.strerror or err}") from None
+    try:
+        ctx.load_cert_chain(cert, key)
+    except (ssl.SSLError, ValueError) as err:
+        raise InputError(f"--ui-cert {cert} / --ui-key {key}: not a PEM certificate and its key ({err})") from None
+    return ctx
+
+
+def ui_options(
+    bind: str,
+    token: str | None,
+    tiles: str | None,
+    *,
+    cert: str | None = None,
+    key: str | None = None,
+    insecure: bool = False,
+) -> UiOptions:
+    """Check the command-line choices (one line, exit 2).
+
+    A non-loopback bind needs a token, and TLS (``--ui-cert``/``--ui-key``) unless ``insecure``: over plain
+    HTTP the token, and the flight, cross the network readable by anyone on it.
+    """
     host, port = parse_bind(bind)
     if token == "auto":
         token = secrets.token_urlsafe(18)
@@ -131,7 +166,17 @@ def ui_options(bind: str, token: str | None, tiles: str | None) -> UiOptions:
         raise InputError(
             f"--ui {bind}: binding a non-loopback address needs --ui-token TOKEN (or --ui-token auto); refusing to serve the flight to the network unauthenticated"
         )
-    return UiOptions(host, port, token, check_tiles(tiles))
+    tls = tls_context(cert, key)
+    if tls is None and not insecure and not is_loopback(host):
+        raise InputError(
+            f"--ui {bind}: a non-loopback address needs TLS (--ui-cert FILE --ui-key FILE), or --ui-insecure behind a TLS reverse proxy or on a trusted network; the token would cross the network in clear"
+        )
+    return UiOptions(host, port, token, check_tiles(tiles), tls)
+
+
+def options_of(args: Any) -> UiOptions:
+    """:func:`ui_options` from the arguments :func:`add_arguments` defined."""
+    return ui_options(args.ui, args.ui_token, args.tiles, cert=args.ui_cert, key=args.ui_key, insecure=args.ui_insecure)
 
 
 def _asset(name: str) -> bytes:
@@ -210,7 +255,10 @@ def _security_headers(
         response.headers["Referrer-Policy"] = "no-referrer"
         response.headers["Cache-Control"] = "no-store"
         if request.get("set_cookie") and opts.token:  # (cookies proper are serialised before this hook runs)
-            response.headers.add("Set-Cookie", f"{COOKIE}={opts.token}; HttpOnly; SameSite=Strict; Path=/")
+            secure = "; Secure" if opts.tls else ""
+            response.headers.add("Set-Cookie", f"{COOKIE}={opts.token}; HttpOnly; SameSite=Strict; Path=/{secure}")
+        if opts.tls:
+            response.headers["Strict-Transport-Security"] = "max-age=31536000"
 
     return headers
 
@@ -279,7 +327,8 @@ async def _send(resp: web.StreamResponse, msgs: list[str]) -> None:
 
 def url_of(opts: UiOptions, port: int) -> str:
     host = f"[{opts.host}]" if ":" in opts.host else opts.host
-    return f"http://{host}:{port}/" + (f"?token={opts.token}" if opts.token else "")
+    scheme = "https" if opts.tls else "http"
+    return f"{scheme}://{host}:{port}/" + (f"?token={opts.token}" if opts.token else "")
 
 
 _log = logging.getLogger("gcs.ui")
@@ -471,7 +520,8 @@ async def serve(hub: Hub, opts: UiOptions, *, mode: str, title: str, announce: b
     )
     await runner.setup()
     assert runner.server is not None
-    site = _GatedSite(runner, opts.host, opts.port, ConnectionGate(runner.server, max_connections()))
+    gate = ConnectionGate(runner.server, max_connections())
+    site = _GatedSite(runner, opts.host, opts.port, gate, ssl_context=opts.tls)
     try:
         await site.start()
     except OSError as err:
@@ -491,7 +541,8 @@ async def serve(hub: Hub, opts: UiOptions, *, mode: str, title: str, announce: b
 
 
 def add_arguments(p: Any, *, live: bool) -> None:
-    """``--ui``, ``--ui-token`` and ``--tiles``, the same for ``gcs fly``, ``gcs demo`` and ``gcs view``."""
+    """``--ui``, ``--ui-token``, ``--ui-cert``/``--ui-key``, ``--ui-insecure`` and ``--tiles``, the same for
+    ``gcs fly``, ``gcs demo`` and ``gcs view``."""
     if live:
         p.add_argument(
             "--ui",
@@ -510,6 +561,20 @@ def add_arguments(p: Any, *, live: bool) -> None:
         default=None,
         metavar="TOKEN",
         help="require this token on every request (needed for a non-loopback --ui; 'auto' generates one and prints it)",
+    )
+    p.add_argument(
+        "--ui-cert",
+        default=None,
+        metavar="FILE",
+        help="serve the view over HTTPS with this PEM certificate (chain), with --ui-key; needed for a non-loopback --ui,"
+        " e.g. --ui 0.0.0.0:8787 --ui-token auto --ui-cert gcs.crt --ui-key gcs.key",
+    )
+    p.add_argument("--ui-key", default=None, metavar="FILE", help="the private key of --ui-cert (PEM), e.g. gcs.key")
+    p.add_argument(
+        "--ui-insecure",
+        action="store_true",
+        help="allow a non-loopback --ui over plain HTTP (the token travels in clear): only behind a TLS reverse proxy"
+        " or on a trusted network, e.g. --ui 10.0.0.5:8787 --ui-token auto --ui-insecure",
     )
     p.add_argument(
         "--tiles",

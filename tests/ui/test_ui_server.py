@@ -46,11 +46,13 @@ def test_bind_rules():
         ui_options("0.0.0.0:8787", None, None)
     with pytest.raises(InputError, match="needs --ui-token"):
         ui_options("gcs.example.org:8787", None, None)  # a name may resolve anywhere
-    generated = ui_options("0.0.0.0:0", "auto", None).token
-    assert generated and len(generated) >= 20 and generated != ui_options("0.0.0.0:0", "auto", None).token
+    generated = ui_options("0.0.0.0:0", "auto", None, insecure=True).token
+    assert (
+        generated and len(generated) >= 20 and generated != ui_options("0.0.0.0:0", "auto", None, insecure=True).token
+    )
     for weak in ("short", "has space in it", "semi;colon=cookie"):
         with pytest.raises(InputError, match="--ui-token"):
-            ui_options("0.0.0.0:0", weak, None)
+            ui_options("0.0.0.0:0", weak, None, insecure=True)
     with pytest.raises(InputError, match="--tiles"):
         ui_options("127.0.0.1:0", None, "file:///etc/passwd")
     with pytest.raises(InputError, match=r"\{y\}"):
@@ -85,6 +87,7 @@ def test_token_required_on_every_request(dry_log):
             "0.0.0.0:0",
             "--ui-token",
             "s3cret-token",
+            "--ui-insecure",  # plain HTTP off loopback, as behind a TLS reverse proxy
             "--json",
         ],
         stdout=subprocess.PIPE,
