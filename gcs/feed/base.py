@@ -187,6 +187,9 @@ class FixFeed:
             if fix is not None:
                 yield fix
 
+    def stop_reading(self) -> None:
+        """Take no more input (a stop was asked); what is already queued is still delivered. Default: nothing."""
+
     async def aclose(self) -> None:
         """Release sockets or files; the default has none."""
 

@@ -277,6 +277,12 @@ class UdpFeed(FixFeed):
                 return
             yield fix
 
+    def stop_reading(self) -> None:
+        """Close the socket now (no more datagrams to parse); the queue is still delivered until ``aclose``."""
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
+
     async def aclose(self) -> None:
         self._closed = True
         if self._transport is not None:

@@ -209,9 +209,15 @@ class Controller:
         return False, None
 
     def request_stop(self, reason: str) -> None:
+        """SIGINT / SIGTERM: stop after the current step; the feed stops taking input at once.
+
+        A flood of datagrams would otherwise share the loop (and the GIL) with the exit action and the
+        shutdown: SIGINT to exit took 0.8-1.4 s under one, against 0.5 s quiet.
+        """
         if not self._stop.is_set():
             self.stop_reason = reason
             self._stop.set()
+            self.feed.stop_reading()
 
     # -- one period ------------------------------------------------------------
     def _available(self) -> list[View]:
