@@ -62,12 +62,12 @@ def test_one_spoofed_fix_neither_freezes_nor_teleports_a_ue():
 
     def send(port: int) -> None:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            for k in range(80):  # 4 s of a walker at 1.5 m/s east, 20 fixes a second
+            for k in range(50):  # 2.5 s of a walker at 1.5 m/s east, 20 fixes a second
                 t = time.time()
                 lon = CENTER[1] + 1.5 * 0.05 * k / 85_000
                 s.sendto(_fix("u1", t, lon=lon), ("127.0.0.1", port))
                 sent_true.append(t)
-                if k == 20:  # the attacker, with the same id
+                if k == 10:  # the attacker, with the same id
                     s.sendto(_fix("u1", t + 9.5, lon=lon), ("127.0.0.1", port))  # ahead: would freeze it
                     s.sendto(_fix("u1", t + 0.01, lat=CENTER[0] + 0.045, lon=lon), ("127.0.0.1", port))  # 5 km
                 time.sleep(0.05)

@@ -49,3 +49,18 @@ def page(browser):
     pg.errors = errors
     yield pg
     ctx.close()
+
+
+@pytest.fixture(scope="session")
+def demo_dry_log(tmp_path_factory) -> Path:
+    """A real dry-run log of the demo's 3-vehicle fleet, one period (constant velocity: a second or two)."""
+    import subprocess
+
+    from harness import loopback_fleet_dict, write_fleet
+
+    tmp = tmp_path_factory.mktemp("demo-dry")
+    fleet, _ = write_fleet(tmp, loopback_fleet_dict(3))
+    path = tmp / "dry.jsonl"
+    cmd = ["fly", "--fleet", str(fleet), "--dry-run", "--periods", "1", "--log", str(path), "--json"]
+    subprocess.run([sys.executable, "-m", "gcs.cli", *cmd], check=True, stdout=subprocess.DEVNULL, timeout=120)
+    return path

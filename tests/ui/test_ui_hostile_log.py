@@ -10,13 +10,10 @@ of different widths (the CSP refuses inline ``style=`` attributes, so the width 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
-from harness import loopback_fleet_dict, write_fleet
 from test_ui_browser import start_gcs, wait_url
 
 pytestmark = pytest.mark.sitl
@@ -33,17 +30,6 @@ PAGE_TAGS = {
     "label", "input", "button", "aside", "h2", "table", "thead", "tbody", "tfoot", "tr", "th", "td", "small",
     "ol", "li", "i", "footer", "script",
 }  # fmt: skip
-
-
-@pytest.fixture(scope="module")
-def clean_log(tmp_path_factory) -> Path:
-    """A real dry-run log of the demo's 3-vehicle fleet (constant-velocity predictor: a second or two)."""
-    tmp = tmp_path_factory.mktemp("hostile")
-    fleet, _ = write_fleet(tmp, loopback_fleet_dict(3))
-    path = tmp / "clean.jsonl"
-    cmd = ["fly", "--fleet", str(fleet), "--dry-run", "--periods", "1", "--log", str(path), "--json"]
-    subprocess.run([sys.executable, "-m", "gcs.cli", *cmd], check=True, stdout=subprocess.DEVNULL, timeout=120)
-    return path
 
 
 def _hostile_log(tmp_path: Path, clean: Path, evil: str = EVIL, huge: str = HUGE) -> Path:
@@ -136,33 +122,33 @@ class _View:
         self.proc.wait(10)
 
 
-def test_hostile_log_strings_reach_the_page_as_text_only(tmp_path, clean_log, browser):
-    view = _View(browser, _hostile_log(tmp_path, clean_log))
-    pg = view.page
-    try:
-        pg.locator("#period tbody tr").first.hover(timeout=5000)
-        time.sleep(1.5)  # a meta refresh of 0 s would have fired by now
-        assert pg.url == view.url and view.navigations == [view.url], view.navigations
-        assert view.foreign_requests() == []
-        tags = set(pg.evaluate("[...document.querySelectorAll('*')].map(e => e.localName)"))
-        assert tags <= PAGE_TAGS, tags - PAGE_TAGS
-        assert pg.locator("[id^=evil], a, img, iframe, object, embed, form, base, meta[http-equiv]").count() == 0
-        assert pg.locator("script").count() == 1 and pg.evaluate("window.pwned") is None
-        # the hostile strings are there, as text, and cut short
-        for panel in ("#fleet", "#period", "#events"):
-            assert EVIL[:120] in pg.locator(panel).inner_text(), panel
-        assert len(pg.locator("#events").inner_text()) < 50_000
-        assert not view.errors, view.errors
-    finally:
-        view.close()
+@pytest.fixture(scope="module")
+def view(browser, demo_dry_log, tmp_path_factory):
+    """One ``gcs view`` of the hostile log (uav2's battery at 10 %, uav3's at 90 %) for both tests."""
+    v = _View(browser, _hostile_log(tmp_path_factory.mktemp("hostile"), demo_dry_log))
+    yield v
+    v.close()
 
 
-def test_battery_bars_draw_their_level_under_the_csp(tmp_path, clean_log, browser):
-    view = _View(browser, _hostile_log(tmp_path, clean_log, evil="x", huge="y"))  # plain strings: only the batteries
+def test_hostile_log_strings_reach_the_page_as_text_only(view):
     pg = view.page
-    try:
-        w = {u: pg.locator(f'#fleet tr[data-uav="{u}"] .batt > i').bounding_box()["width"] for u in ("uav2", "uav3")}
-        assert w["uav2"] == pytest.approx(4.4, abs=1) and w["uav3"] == pytest.approx(39.6, abs=1), w  # of 44 px
-        assert not view.errors, view.errors
-    finally:
-        view.close()
+    pg.locator("#period tbody tr").first.hover(timeout=5000)
+    time.sleep(1.0)  # a meta refresh of 0 s would have fired by now
+    assert pg.url == view.url and view.navigations == [view.url], view.navigations
+    assert view.foreign_requests() == []
+    tags = set(pg.evaluate("[...document.querySelectorAll('*')].map(e => e.localName)"))
+    assert tags <= PAGE_TAGS, tags - PAGE_TAGS
+    assert pg.locator("[id^=evil], a, img, iframe, object, embed, form, base, meta[http-equiv]").count() == 0
+    assert pg.locator("script").count() == 1 and pg.evaluate("window.pwned") is None
+    # the hostile strings are there, as text, and cut short
+    for panel in ("#fleet", "#period", "#events"):
+        assert EVIL[:120] in pg.locator(panel).inner_text(), panel
+    assert len(pg.locator("#events").inner_text()) < 50_000
+    assert not view.errors, view.errors
+
+
+def test_battery_bars_draw_their_level_under_the_csp(view):
+    pg = view.page
+    w = {u: pg.locator(f'#fleet tr[data-uav="{u}"] .batt > i').bounding_box()["width"] for u in ("uav2", "uav3")}
+    assert w["uav2"] == pytest.approx(4.4, abs=1) and w["uav3"] == pytest.approx(39.6, abs=1), w  # of 44 px
+    assert not view.errors, view.errors

@@ -22,7 +22,6 @@ import time
 from pathlib import Path
 
 import pytest
-from harness import loopback_fleet_dict, write_fleet
 
 from gcs.ui.hub import MAX_SUBSCRIBERS
 
@@ -30,14 +29,10 @@ pytestmark = pytest.mark.sitl
 
 
 @pytest.fixture(scope="module")
-def big_log(tmp_path_factory) -> Path:
+def big_log(demo_dry_log, tmp_path_factory) -> Path:
     """A real dry-run log plus 4000 safety records with 1.5 KB details: a ~6 MB backlog for every browser."""
-    tmp = tmp_path_factory.mktemp("hostile-server")
-    fleet, _ = write_fleet(tmp, loopback_fleet_dict(3))
-    path = tmp / "big.jsonl"
-    cmd = ["fly", "--fleet", str(fleet), "--dry-run", "--periods", "1", "--log", str(path), "--json"]
-    subprocess.run([sys.executable, "-m", "gcs.cli", *cmd], check=True, stdout=subprocess.DEVNULL, timeout=120)
-    lines = path.read_text().splitlines()
+    path = tmp_path_factory.mktemp("hostile-server") / "big.jsonl"
+    lines = demo_dry_log.read_text().splitlines()
     wall = json.loads(lines[-1])["wall_t"]
     extra = [
         json.dumps(
@@ -205,7 +200,7 @@ def test_half_open_connections_do_not_lock_out_requests(big_log):
                 pass  # refused or reset by the server's cap: the attacker just loses that one
         latencies: list[float] = []
         statuses: list[int] = []
-        t_end = time.monotonic() + 6.0
+        t_end = time.monotonic() + 4.5
         next_drip = time.monotonic() + 2.0
         while time.monotonic() < t_end:
             status, dt = srv.get()

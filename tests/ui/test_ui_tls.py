@@ -17,19 +17,11 @@ import urllib.request
 from pathlib import Path
 
 import pytest
-from harness import loopback_fleet_dict, write_fleet
+
+from gcs.cli import main
+from gcs.ui.server import ui_options
 
 pytestmark = pytest.mark.sitl
-
-
-@pytest.fixture(scope="module")
-def dry_log(tmp_path_factory) -> Path:
-    tmp = tmp_path_factory.mktemp("tls")
-    fleet, _ = write_fleet(tmp, loopback_fleet_dict(3))
-    path = tmp / "dry.jsonl"
-    cmd = ["fly", "--fleet", str(fleet), "--dry-run", "--periods", "1", "--log", str(path), "--json"]
-    subprocess.run([sys.executable, "-m", "gcs.cli", *cmd], check=True, stdout=subprocess.DEVNULL, timeout=120)
-    return path
 
 
 @pytest.fixture(scope="module")
@@ -48,36 +40,31 @@ def cert(tmp_path_factory) -> tuple[Path, Path]:
     return crt, key
 
 
-def _gcs(*argv: str, timeout: float = 30) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "gcs.cli", *argv],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        stdin=subprocess.DEVNULL,
+def test_non_loopback_without_tls_is_refused_unless_insecure_is_said(demo_dry_log, tmp_path, capsys):
+    def refused(*ui: str) -> str:
+        assert main(["view", str(demo_dry_log), *ui]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1, err
+        return err[0]
+
+    assert "needs TLS (--ui-cert FILE --ui-key FILE), or --ui-insecure" in refused(
+        "--ui", "0.0.0.0:0", "--ui-token", "auto"
     )
-
-
-def test_non_loopback_without_tls_is_refused_unless_insecure_is_said(dry_log, tmp_path):
-    r = _gcs("view", str(dry_log), "--ui", "0.0.0.0:0", "--ui-token", "auto")
-    err = r.stderr.strip().splitlines()
-    assert r.returncode == 2 and len(err) == 1, r.stderr
-    assert "needs TLS (--ui-cert FILE --ui-key FILE), or --ui-insecure" in err[0]
-    r = _gcs("view", str(dry_log), "--ui", "127.0.0.1:0", "--ui-cert", str(tmp_path / "missing.crt"), "--ui-key", "k")
-    assert r.returncode == 2 and r.stderr.strip().splitlines() == [
-        f"error: --ui-cert {tmp_path / 'missing.crt'}: No such file or directory"
-    ]
+    missing = tmp_path / "missing.crt"
+    assert (
+        refused("--ui-cert", str(missing), "--ui-key", "k") == f"error: --ui-cert {missing}: No such file or directory"
+    )
     junk = tmp_path / "junk.pem"
     junk.write_text("not a certificate\n")
-    r = _gcs("view", str(dry_log), "--ui", "127.0.0.1:0", "--ui-cert", str(junk), "--ui-key", str(junk))
-    err = r.stderr.strip().splitlines()
-    assert r.returncode == 2 and len(err) == 1 and "not a PEM certificate and its key" in err[0], r.stderr
+    assert "not a PEM certificate and its key" in refused("--ui-cert", str(junk), "--ui-key", str(junk))
+    assert "go together" in refused("--ui-cert", str(junk))
+    assert ui_options("0.0.0.0:0", "auto", None, insecure=True).tls is None  # said so: plain HTTP
 
 
-def test_view_over_tls_in_chromium(dry_log, cert, browser):
+def test_view_over_tls_in_chromium(demo_dry_log, cert, browser):
     crt, key = cert
     proc = subprocess.Popen(
-        [sys.executable, "-m", "gcs.cli", "view", str(dry_log), "--ui", "127.0.0.1:0", "--ui-token", "auto"]
+        [sys.executable, "-m", "gcs.cli", "view", str(demo_dry_log), "--ui", "127.0.0.1:0", "--ui-token", "auto"]
         + ["--ui-cert", str(crt), "--ui-key", str(key), "--json"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
