@@ -40,6 +40,7 @@ from aiohttp import web
 
 from ..errors import InputError
 from ..feed.udp import is_loopback
+from ..textio import read_bytes
 from .hub import Hub
 
 DEFAULT_BIND = "127.0.0.1:8787"
@@ -131,11 +132,7 @@ def tls_context(cert: str | None, key: str | None) -> ssl.SSLContext | None:
     ctx = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
     ctx.minimum_version = ssl.TLSVersion.TLSv1_2
     for flag, path in (("--ui-cert", cert), ("--ui-key", key)):
-        try:
-            with open(path, "rb"):
-                pass
-        except OSError as err:
-            raise InputError(f"{flag} {path}: {err.strerror or err}") from None
+        read_bytes(path, flag, 1 << 20)  # missing, a directory, a FIFO nobody writes, huge: one line
     try:
         ctx.load_cert_chain(cert, key)
     except (ssl.SSLError, ValueError) as err:

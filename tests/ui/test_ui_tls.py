@@ -51,9 +51,7 @@ def test_non_loopback_without_tls_is_refused_unless_insecure_is_said(demo_dry_lo
         "--ui", "0.0.0.0:0", "--ui-token", "auto"
     )
     missing = tmp_path / "missing.crt"
-    assert (
-        refused("--ui-cert", str(missing), "--ui-key", "k") == f"error: --ui-cert {missing}: No such file or directory"
-    )
+    assert refused("--ui-cert", str(missing), "--ui-key", "k") == f"error: {missing}: no such --ui-cert"
     junk = tmp_path / "junk.pem"
     junk.write_text("not a certificate\n")
     assert "not a PEM certificate and its key" in refused("--ui-cert", str(junk), "--ui-key", str(junk))
