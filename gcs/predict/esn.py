@@ -232,6 +232,11 @@ class EchoStateNetwork:
         pre = np.tanh(self._W_aug @ z).T
         return ((1.0 - self._leak) * x + self._leak * pre).astype(self.dtype), u
 
+    def stream_columns(self) -> ReservoirColumns | None:
+        """A :class:`ReservoirColumns` for streaming many UEs through this model (None when ``step`` is not the
+        reservoir's own, as in a subclass with another state)."""
+        return ReservoirColumns(self) if type(self).step is EchoStateNetwork.step else None
+
     def run(self, X: NDArray[np.float64], keep_every: int = 0, keep_from: int = 0) -> Any:
         """States after consuming each window's sequence (n, T+1, 2) from a fresh start: ``(x, kin, u)``.
 
@@ -524,6 +529,131 @@ class EchoStateNetwork:
 
     def ensure_horizon(self, steps: int) -> None:
         """A trained ESN keeps its horizon: callers that need more read :meth:`output_steps` and hold the last point."""
+
+
+_LEAK_BLOCK = 8  # reservoir units per pass of the streaming leak (8 x 10 000 float64 sums: 640 kB, in cache)
+
+
+class ReservoirColumns:
+    """The streaming state of many UEs for one ESN, each UE one *column* of a single ``[x; u; 1]`` buffer.
+
+    The same maths as :meth:`EchoStateNetwork.step` followed by
+    :meth:`EchoStateNetwork.predict_from_state`, laid out for 10 000 UEs a step. Why columns: the
+    reservoir's sparse product ``[W | W_in | b] @ [x; u; 1]`` runs fastest as CSR times a C-ordered
+    dense matrix (vectorised along the UEs), and the readout is one GEMM over the same buffer, so a step
+    and a forecast cost the two products, the ``tanh`` and the final rotation, with no ``hstack``,
+    transpose or dtype copy of the (UEs x N_x) state. The leak is applied in place with the same rounding as
+    :meth:`EchoStateNetwork.step`, so the reservoir states are bit-identical to it; the
+    float64 readout differs from it only by the summation order of the GEMM (about 1e-12 m).
+
+    Columns follow the caller's row numbers: ``rows=None`` means all columns in order (no gather or
+    scatter); otherwise the listed columns are gathered, advanced and written back.
+    """
+
+    def __init__(self, model: EchoStateNetwork) -> None:
+        self.model = model
+        n = model.n_reservoir
+        #: rows ``[0, N_x)`` the reservoir state (run dtype), then the last input ``u`` (run dtype), then ones
+        self.z = np.zeros((n + N_INPUTS + 1, 0), dtype=model.dtype)
+        #: the last inputs in float64: the readout uses them at full precision, like ``features``
+        self.u = np.zeros((N_INPUTS, 0))
+        self._keep = (1.0 - model._leak)[:, None]  # the run dtype, as in ``step``
+        self._leak = model._leak[:, None]
+        self._f64 = np.zeros((0, 0))  # the readout's float64 copy of ``z``, kept between calls
+        self._sum = np.zeros((_LEAK_BLOCK, 0))  # the leak's float64 sum for a block of units
+
+    def __len__(self) -> int:
+        return int(self.z.shape[1])
+
+    def add(self, k: int) -> None:
+        """Append ``k`` fresh UEs (zero reservoir, zero last input)."""
+        z = np.zeros((self.z.shape[0], k), dtype=self.z.dtype)
+        z[-1] = 1.0
+        self.z = np.concatenate([self.z, z], axis=1)
+        self.u = np.concatenate([self.u, np.zeros((N_INPUTS, k))], axis=1)
+
+    def keep(self, idx: NDArray[np.int64]) -> None:
+        """Keep only columns ``idx`` (in that order)."""
+        self.z, self.u = np.ascontiguousarray(self.z[:, idx]), np.ascontiguousarray(self.u[:, idx])
+
+    def states(self, rows: NDArray[np.int64] | None = None) -> tuple[NDArray[Any], NDArray[np.float64]]:
+        """``(x, u)`` of the listed UEs as rows, ``(n, N_x)`` and ``(n, 4)``, the layout of ``step``."""
+        z, u = (self.z, self.u) if rows is None else (self.z[:, rows], self.u[:, rows])
+        return np.ascontiguousarray(z[: self.model.n_reservoir].T), np.ascontiguousarray(u.T)
+
+    def step(self, rows: NDArray[np.int64] | None, kin: KinState, d_m: NDArray[np.float64]) -> None:
+        """Advance the listed UEs by one displacement each (``kin``: their encoder state, advanced in place)."""
+        m, n = self.model, self.model.n_reservoir
+        u = encode(kin, d_m, m.step_s, m.ema_beta)
+        z = self.z if rows is None else self.z[:, rows]
+        z[n : n + N_INPUTS] = u.T
+        pre = m._W_aug @ z  # (N_x, UEs), C order: CSR x C-ordered dense
+        # x <- (1 - a) x + a tanh(pre), a few units at a time so the float64 sum stays in cache: the rounding of
+        # ``step`` (exact float64 product, float64 sum, one rounding to the run dtype), so the states are identical
+        if self._sum.shape[1] != z.shape[1]:
+            self._sum = np.empty((_LEAK_BLOCK, z.shape[1]))
+        for i in range(0, n, _LEAK_BLOCK):
+            j = min(i + _LEAK_BLOCK, n)
+            p, x = pre[i:j], z[i:j]
+            np.tanh(p, out=p)
+            p *= self._leak[i:j]
+            s = self._sum[: j - i]
+            np.multiply(x, self._keep[i:j], out=s, dtype=np.float64)
+            s += p
+            x[...] = s
+        if rows is None:
+            self.u[:] = u.T
+        else:
+            self.z[:, rows] = z
+            self.u[:, rows] = u.T
+
+    def predict(
+        self, rows: NDArray[np.int64] | None, kin: KinState, origin_m: NDArray[np.float64] | None = None
+    ) -> NDArray[np.float64]:
+        """:meth:`EchoStateNetwork.predict_from_state` for the listed UEs (``kin`` theirs), plus ``origin_m`` (n, 2).
+
+        Direct mode: one float64 GEMM for the whole horizon, then the gate, the constant-velocity base and
+        the rotation out of the body frame in one pass over (n, horizon). The base is added in the world
+        frame (``k v``, equal to ``from_body(cv_body)`` up to rounding) so the body-frame base never exists.
+        """
+        m = self.model
+        if m.mode != "direct":
+            x, u = self.states(rows)
+            rel = m.predict_from_state(x, kin, u)
+            return rel if origin_m is None else rel + origin_m[:, None, :]
+        z = self.z if rows is None else self.z[:, rows]
+        u = self.u if rows is None else self.u[:, rows]
+        if self._f64.shape != z.shape:
+            self._f64 = np.empty(z.shape)
+        f = self._f64
+        np.copyto(f[:-1], z[:-1])  # x in float64 (u is overwritten below at full precision)
+        f[m.n_reservoir : m.n_reservoir + N_INPUTS] = u
+        f[-1] = 1.0
+        H = m.horizon_steps_
+        if m.W_out_.shape[0] == 1:
+            r = f.T @ m.W_out_[0]  # (n, 2 H): the whole horizon in one product
+        else:
+            bins = m._bins(u[2])
+            r = np.empty((z.shape[1], m.W_out_.shape[2]))
+            for b in range(m.W_out_.shape[0]):
+                sel = np.flatnonzero(bins == b)
+                if sel.size:
+                    r[sel] = f[:, sel].T @ m.W_out_[b]
+        h, hp, scale = frame(kin)
+        outside = m._outside(u.T) if m.gate else np.zeros(z.shape[1], dtype=bool)
+        g = np.where(outside, 0.0, scale)  # the gate zeroes the readout; the scale takes it back to metres
+        c = np.ones(z.shape[1]) if m.residual else outside.astype(float)  # how much constant velocity
+        k = np.arange(1.0, H + 1.0)
+        r3 = r.reshape(-1, H, 2)
+        out = np.empty((z.shape[1], H, 2))
+        for j in (0, 1):  # world x, then world y: readout rotated by (h, h_perp), plus k v, plus origin
+            o = out[..., j]
+            np.multiply(r3[..., 0], (g * h[:, j])[:, None], out=o)
+            o += r3[..., 1] * (g * hp[:, j])[:, None]
+            o += k[None, :] * (c * kin.v[:, j])[:, None]
+            if origin_m is not None:
+                o += origin_m[:, j : j + 1]
+        return out
 
 
 def _from_spec(arg: str, horizon_steps: int) -> EchoStateNetwork:

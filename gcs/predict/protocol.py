@@ -76,6 +76,30 @@ class StatefulPredictor(Predictor, Protocol):
     def predict_from_state(self, x: Array, kin: KinState, u: Array, horizon_steps: int | None = None) -> Array: ...
 
 
+class ColumnState(Protocol):
+    """Per-UE state held by the model itself, one column per UE, for :class:`gcs.predict.streaming.StreamingPredictor`.
+
+    ``rows`` are the stream's row numbers of the UEs; None means all of them in order, so the state is
+    advanced and read in place. ``step`` and ``predict`` equal the predictor's ``step`` and
+    ``predict_from_state`` on those rows.
+    """
+
+    def add(self, k: int) -> None: ...
+
+    def keep(self, idx: NDArray[np.int64]) -> None: ...
+
+    def step(self, rows: NDArray[np.int64] | None, kin: KinState, d_m: Array) -> None: ...
+
+    def predict(self, rows: NDArray[np.int64] | None, kin: KinState, origin_m: Array | None = None) -> Array: ...
+
+
+@runtime_checkable
+class ColumnStreamable(Protocol):
+    """A predictor that lays out its own streaming state (:class:`ColumnState`), or None when it cannot."""
+
+    def stream_columns(self) -> ColumnState | None: ...
+
+
 @dataclass(frozen=True)
 class PredictorKind:
     """One registered predictor kind.
