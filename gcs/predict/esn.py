@@ -45,9 +45,12 @@ True
 
 from __future__ import annotations
 
+import itertools
+import os
 import sys
-from collections.abc import Mapping
-from typing import Any, Self
+from collections.abc import Callable, Mapping
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, Self, TypeVar
 
 import numpy as np
 import scipy.linalg
@@ -532,6 +535,25 @@ class EchoStateNetwork:
 
 
 _LEAK_BLOCK = 8  # reservoir units per pass of the streaming leak (8 x 10 000 float64 sums: 640 kB, in cache)
+_POOL: tuple[int, ThreadPoolExecutor] | None = None  # (the pid that made it, the pool): a forked child makes its own
+
+_T = TypeVar("_T")
+_R = TypeVar("_R")
+
+
+def _cpus() -> int:
+    """The CPUs this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def _map(fn: Callable[[_T], _R], items: list[_T]) -> list[_R]:
+    """``[fn(item) ...]``, on the module's thread pool when there is more than one item."""
+    global _POOL
+    if len(items) <= 1:
+        return [fn(i) for i in items]
+    if _POOL is None or _POOL[0] != os.getpid():
+        _POOL = (os.getpid(), ThreadPoolExecutor(max_workers=_cpus(), thread_name_prefix="esn-stream"))
+    return list(_POOL[1].map(fn, items))
 
 
 class ReservoirColumns:
@@ -560,7 +582,10 @@ class ReservoirColumns:
         self._keep = (1.0 - model._leak)[:, None]  # the run dtype, as in ``step``
         self._leak = model._leak[:, None]
         self._f64 = np.zeros((0, 0))  # the readout's float64 copy of ``z``, kept between calls
-        self._sum = np.zeros((_LEAK_BLOCK, 0))  # the leak's float64 sum for a block of units
+        #: threads the reservoir step is split over (the results do not depend on it)
+        self.threads = _cpus()
+        self._parts_of: tuple[Any, int] | None = None  # the matrix and thread count the parts were cut for
+        self._part_list: list[tuple[int, int, Any]] = []
 
     def __len__(self) -> int:
         return int(self.z.shape[1])
@@ -587,39 +612,55 @@ class ReservoirColumns:
         u = encode(kin, d_m, m.step_s, m.ema_beta)
         z = self.z if rows is None else self.z[:, rows]
         z[n : n + N_INPUTS] = u.T
-        pre = m._W_aug @ z  # (N_x, UEs), C order: CSR x C-ordered dense
-        # x <- (1 - a) x + a tanh(pre), a few units at a time so the float64 sum stays in cache: the rounding of
-        # ``step`` (exact float64 product, float64 sum, one rounding to the run dtype), so the states are identical
-        if self._sum.shape[1] != z.shape[1]:
-            self._sum = np.empty((_LEAK_BLOCK, z.shape[1]))
-        for i in range(0, n, _LEAK_BLOCK):
-            j = min(i + _LEAK_BLOCK, n)
-            p, x = pre[i:j], z[i:j]
-            np.tanh(p, out=p)
-            p *= self._leak[i:j]
-            s = self._sum[: j - i]
-            np.multiply(x, self._keep[i:j], out=s, dtype=np.float64)
-            s += p
-            x[...] = s
+        parts = self._parts()
+        # both phases split the reservoir's units across threads (numpy and scipy's sparse product release the
+        # GIL); the leak overwrites x only after every part's product has read it
+        pres = _map(lambda part: part[2] @ z, parts)  # (units, UEs) each, C order: CSR x C-ordered dense
+        _map(lambda job: self._leak_into(z[job[0][0] : job[0][1]], job[1], job[0][0]), list(zip(parts, pres)))
         if rows is None:
             self.u[:] = u.T
         else:
             self.z[:, rows] = z
             self.u[:, rows] = u.T
 
+    def _leak_into(self, x: NDArray[Any], pre: NDArray[Any], unit0: int) -> None:
+        """``x <- (1 - a) x + a tanh(pre)`` for the units from ``unit0``, a few units at a time so the float64 sum
+        stays in cache: the rounding of ``step`` (exact float64 product, float64 sum, one rounding to the run
+        dtype), so the states are bit-identical to it."""
+        acc = np.empty((_LEAK_BLOCK, x.shape[1]))
+        for i in range(0, x.shape[0], _LEAK_BLOCK):
+            j = min(i + _LEAK_BLOCK, x.shape[0])
+            p, s = pre[i:j], acc[: j - i]
+            np.tanh(p, out=p)
+            p *= self._leak[unit0 + i : unit0 + j]
+            np.multiply(x[i:j], self._keep[unit0 + i : unit0 + j], out=s, dtype=np.float64)
+            s += p
+            x[i:j] = s
+
+    def _parts(self) -> list[tuple[int, int, Any]]:
+        """``(first unit, end unit, rows of [W | W_in | b])`` per thread, cut at multiples of the leak block."""
+        A = self.model._W_aug
+        if self._parts_of is None or self._parts_of[0] is not A or self._parts_of[1] != self.threads:
+            n = A.shape[0]
+            k = max(1, min(self.threads, -(-n // _LEAK_BLOCK)))
+            cuts = [min(n, round(n * i / k / _LEAK_BLOCK) * _LEAK_BLOCK) for i in range(k)] + [n]
+            self._part_list = [(a, b, A[a:b]) for a, b in itertools.pairwise(cuts) if b > a]
+            self._parts_of = (A, self.threads)
+        return self._part_list
+
     def predict(
         self, rows: NDArray[np.int64] | None, kin: KinState, origin_m: NDArray[np.float64] | None = None
     ) -> NDArray[np.float64]:
         """:meth:`EchoStateNetwork.predict_from_state` for the listed UEs (``kin`` theirs), plus ``origin_m`` (n, 2).
 
-        Direct mode: one float64 GEMM for the whole horizon, then the gate, the constant-velocity base and
-        the rotation out of the body frame in one pass over (n, horizon). The base is added in the world
-        frame (``k v``, equal to ``from_body(cv_body)`` up to rounding) so the body-frame base never exists.
+        Direct mode: one float64 GEMM for the whole horizon, then the gate and the rotation out of the body
+        frame as one complex product in place, and the constant-velocity base added in the world frame
+        (``k v``, equal to ``from_body(cv_body)`` up to rounding, so the body-frame base never exists).
         """
         m = self.model
         if m.mode != "direct":
             x, u = self.states(rows)
-            rel = m.predict_from_state(x, kin, u)
+            rel = m.predict_from_state(x.astype(float), kin, u)  # float64 x: the rounding of the row layout
             return rel if origin_m is None else rel + origin_m[:, None, :]
         z = self.z if rows is None else self.z[:, rows]
         u = self.u if rows is None else self.u[:, rows]
@@ -639,21 +680,20 @@ class ReservoirColumns:
                 sel = np.flatnonzero(bins == b)
                 if sel.size:
                     r[sel] = f[:, sel].T @ m.W_out_[b]
-        h, hp, scale = frame(kin)
+        h, _, scale = frame(kin)
         outside = m._outside(u.T) if m.gate else np.zeros(z.shape[1], dtype=bool)
-        g = np.where(outside, 0.0, scale)  # the gate zeroes the readout; the scale takes it back to metres
+        # from_body(body) = S (b_x h + b_y h_perp) is the complex product (b_x + i b_y) * S (h_x + i h_y): the
+        # readout's interleaved (x, y) pairs are viewed as complex numbers, rotated, scaled and gated in place
+        rot = np.where(outside, 0.0, scale) * (h[:, 0] + 1j * h[:, 1])
         c = np.ones(z.shape[1]) if m.residual else outside.astype(float)  # how much constant velocity
-        k = np.arange(1.0, H + 1.0)
-        r3 = r.reshape(-1, H, 2)
-        out = np.empty((z.shape[1], H, 2))
-        for j in (0, 1):  # world x, then world y: readout rotated by (h, h_perp), plus k v, plus origin
-            o = out[..., j]
-            np.multiply(r3[..., 0], (g * h[:, j])[:, None], out=o)
-            o += r3[..., 1] * (g * hp[:, j])[:, None]
-            o += k[None, :] * (c * kin.v[:, j])[:, None]
-            if origin_m is not None:
-                o += origin_m[:, j : j + 1]
-        return out
+        out = r.view(np.complex128)  # (n, H) of x + i y
+        out *= rot[:, None]
+        base = np.multiply.outer(c * (kin.v[:, 0] + 1j * kin.v[:, 1]), np.arange(1.0, H + 1.0))  # k v
+        if origin_m is not None:
+            base += (origin_m[:, 0] + 1j * origin_m[:, 1])[:, None]
+        out += base
+        pos: NDArray[np.float64] = r.reshape(-1, H, 2)
+        return pos
 
 
 def _from_spec(arg: str, horizon_steps: int) -> EchoStateNetwork:
