@@ -84,27 +84,115 @@ def _reservoirpy_side(m, Xtr, Ytr, Xte, Yte, workers: int) -> dict[str, Any]:
     return {"version": reservoirpy.__version__, "fit_s": fit_s, "predict_s": predict_s, "pred": pred, "states": xe}
 
 
-def _streaming(model, n_ues: int, warm_steps: int, reps: int, seed: int) -> dict[str, float]:
-    from gcs.predict.streaming import StreamingPredictor
-
+def _fixes(n_ues: int, steps: int, seed: int) -> list[np.ndarray]:
+    """``steps`` fixes (n_ues, 2) of a crowd drifting at random velocities with jitter, the same for every side."""
     rng = np.random.default_rng(seed)
-    ids = [f"ue{i}" for i in range(n_ues)]
-    sp = StreamingPredictor(model)
     xy = rng.uniform(-2000, 2000, (n_ues, 2))
     vel = rng.normal(0, 3.0, (n_ues, 2))
-    for _ in range(warm_steps):
+    out = []
+    for _ in range(steps):
         xy = xy + vel + rng.normal(0, 1.0, xy.shape)
+        out.append(xy)
+    return out
+
+
+def _stream(model, history_steps: int | None = None, use_columns: bool = True, readout_dtype: str = "float64"):
+    """A :class:`StreamingPredictor`; ``readout_dtype`` for an ESN's column layout."""
+    from gcs.predict.esn import ReservoirColumns
+    from gcs.predict.streaming import StreamingPredictor
+
+    sp = StreamingPredictor(model, history_steps=history_steps, use_columns=use_columns)
+    if isinstance(sp.columns, ReservoirColumns):
+        sp.columns.readout_dtype = readout_dtype
+    return sp
+
+
+def _streaming(model, fixes: list[np.ndarray], warm_steps: int, keep: int = -1, **stream_kw: Any) -> dict[str, Any]:
+    """Time ``update`` (one fix for every UE) and ``predict`` (the whole horizon for every UE) after
+    ``warm_steps`` fixes, once per remaining fix; the medians, and the forecast after fix ``keep``."""
+    ids = [f"ue{i}" for i in range(fixes[0].shape[0])]
+    sp = _stream(model, **stream_kw)
+    for xy in fixes[:warm_steps]:
         sp.update(ids, xy)
-    ups, preds = [], []
-    for _ in range(reps):
-        xy = xy + vel + rng.normal(0, 1.0, xy.shape)
+    ups, preds, kept = [], [], None
+    for k, xy in enumerate(fixes[warm_steps:], warm_steps):
         ups.append(_timed(sp.update, ids, xy)[1])
-        preds.append(_timed(sp.predict, ids)[1])
+        pred, dt = _timed(sp.predict, ids)
+        preds.append(dt)
+        kept = pred if k == keep % len(fixes) else kept
     return {
-        "n_ues": n_ues,
+        "n_ues": len(ids),
         "update_s": float(np.median(ups)),
         "predict_s": float(np.median(preds)),
         "total_s": float(np.median(np.add(ups, preds))),
+        "repeats": len(ups),
+        "pred": kept,
+    }
+
+
+def _streamed_ade(model, Xte: np.ndarray, Yte: np.ndarray, **stream_kw: Any) -> float:
+    """ADE of the forecasts made by streaming each test window's history fix by fix (all windows at once)."""
+    from gcs.predict.metrics import ade_m
+
+    ids = [f"w{i}" for i in range(len(Xte))]
+    sp = _stream(model, history_steps=Xte.shape[1], **stream_kw)
+    for t in range(Xte.shape[1]):
+        sp.update(ids, Xte[:, t])
+    return ade_m(sp.predict(ids)[:, : Yte.shape[1]] - Xte[:, -1][:, None, :], Yte)
+
+
+def _reservoirpy_streaming(m, fixes: list[np.ndarray], warm_steps: int) -> dict[str, Any]:
+    """The same stream through reservoirpy: its ``Reservoir`` node (our reservoir, float64) stepped once per UE
+    with that UE's state (its public API advances one state per node), and its ``Ridge`` node (our readout
+    weights) on all UEs at once; our encoder, gate and rotation around them."""
+    try:
+        import reservoirpy
+        from reservoirpy.nodes import Reservoir, Ridge
+    except ImportError:
+        return {"missing": "reservoirpy is not installed (pip install 'uavbs-gcs[bench]')"}
+    from gcs.predict.kinematics import KinState, cv_body, encode, from_body
+
+    n = fixes[0].shape[0]
+    res = Reservoir(units=m.n_reservoir, lr=m._leak.astype(float), W=m.W_.astype(float), Win=m.W_in_, bias=m.b_)
+    res.step(np.zeros(4))  # initialise the node (input dimension)
+    outs = [Ridge(Wout=w, bias=np.zeros(w.shape[1])) for w in m.W_out_]
+    X, u, kin, last = np.zeros((n, m.n_reservoir)), np.zeros((n, 4)), KinState.zeros(n, m.normalise), fixes[0]
+
+    def update(xy: np.ndarray) -> None:
+        nonlocal u, last
+        u = encode(kin, xy - last, m.step_s, m.ema_beta)
+        for i in range(n):
+            res.state = {"out": X[i]}
+            X[i] = res.step(u[i])
+        last = xy
+
+    def predict() -> np.ndarray:
+        F = np.hstack([X, u, np.ones((n, 1))])
+        bins = m._bins(u[:, 2])
+        body = np.zeros((n, m.W_out_.shape[2]))
+        for b, ro in enumerate(outs):
+            sel = bins == b
+            if sel.any():
+                body[sel] = ro.run(F[sel])
+        body = body.reshape(n, -1, 2)
+        base = cv_body(kin, body.shape[1])
+        body = np.where(m._outside(u)[:, None, None], 0.0, body) + base  # the default residual + gate
+        return from_body(kin, body) + last[:, None, :]
+
+    for xy in fixes[1:warm_steps]:
+        update(xy)
+    ups, preds = [], []
+    for xy in fixes[warm_steps:]:
+        ups.append(_timed(update, xy)[1])
+        pred, dt = _timed(predict)
+        preds.append(dt)
+    return {
+        "version": reservoirpy.__version__,
+        "update_s": float(np.median(ups)),
+        "predict_s": float(np.median(preds)),
+        "total_s": float(np.median(np.add(ups, preds))),
+        "repeats": len(ups),
+        "pred": pred,
     }
 
 
@@ -131,18 +219,56 @@ def cmd_bench_predict(args: argparse.Namespace) -> int:
     print("running reservoirpy on the same reservoir and data ...", file=sys.stderr)
     out["reservoirpy"] = _reservoirpy_row(m64, pred64, Xtr, Ytr, Xte, Yte, args.workers)
     print(f"streaming: {args.ues} UEs, N_x={args.stream_reservoir} ...", file=sys.stderr)
-    sm = EchoStateNetwork(n_reservoir=args.stream_reservoir, seed=args.seed).fit(Xtr, Ytr)
-    out["streaming_esn"] = {
-        "n_reservoir": args.stream_reservoir,
-        **_streaming(sm, args.ues, 5, 5, args.seed),
-        "target_s": 1.0,
-    }
-    out["streaming_cv"] = _streaming(ConstantVelocity(Ytr.shape[1]), args.ues, 5, 5, args.seed)
+    out["streaming"] = _streaming_rows(args, Xtr, Ytr, Xte, Yte)
     if args.json:
         print(json.dumps(out))
         return 0
     _print_bench(args, out, Ytr.shape[1])
     return 0
+
+
+def _streaming_rows(
+    args: argparse.Namespace, Xtr: np.ndarray, Ytr: np.ndarray, Xte: np.ndarray, Yte: np.ndarray
+) -> dict[str, Any]:
+    """The streaming ESN (column layout), its row-by-row reference, reservoirpy and constant velocity, all on
+    the same fixes: timings, how far each forecast is from ours, and the ADE of the streamed test windows."""
+    import os
+
+    from gcs.predict.baselines import ConstantVelocity
+    from gcs.predict.esn import EchoStateNetwork
+
+    sm = EchoStateNetwork(n_reservoir=args.stream_reservoir, seed=args.seed).fit(Xtr, Ytr)
+    warm = 5
+    fixes = _fixes(args.ues, warm + args.stream_repeats, args.seed)
+    load0 = os.getloadavg()
+    at = warm + 2  # the forecasts compared: after the third timed fix (the slower sides time three)
+    rows: dict[str, Any] = {"esn": _streaming(sm, fixes, warm, keep=at)}
+    ours = rows["esn"].pop("pred")
+    rows["esn"]["ade_m"] = _streamed_ade(sm, Xte, Yte)
+    ref = _streaming(sm, fixes[: at + 1], warm, use_columns=False)
+    ref["max_abs_diff_m"] = float(np.abs(ref.pop("pred") - ours).max())
+    ref["ade_m"] = _streamed_ade(sm, Xte, Yte, use_columns=False)
+    rows["esn_rows"] = ref
+    f32 = _streaming(sm, fixes, warm, keep=at, readout_dtype="float32")
+    f32["max_abs_diff_m"] = float(np.abs(f32.pop("pred") - ours).max())
+    f32["ade_m"] = _streamed_ade(sm, Xte, Yte, readout_dtype="float32")
+    rows["esn_f32"] = f32
+    print("streaming the same fixes through reservoirpy, one node step per UE ...", file=sys.stderr)
+    rp = _reservoirpy_streaming(sm, fixes[: at + 1], warm)
+    if "pred" in rp:
+        rp["max_abs_diff_m"] = float(np.abs(rp.pop("pred") - ours).max())
+    rows["reservoirpy"] = rp
+    cv = ConstantVelocity(Ytr.shape[1])
+    rows["cv"] = _streaming(cv, fixes, warm)
+    rows["cv"].pop("pred")
+    rows["cv"]["ade_m"] = _streamed_ade(cv, Xte, Yte)
+    return {
+        "n_ues": args.ues,
+        "n_reservoir": args.stream_reservoir,
+        "target_s": 0.1,
+        "load_avg": [*load0, *os.getloadavg()],
+        **rows,
+    }
 
 
 def _bench_windows(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -203,15 +329,37 @@ def _print_bench(args: argparse.Namespace, out: dict[str, Any], horizon: int) ->
             f"   (same reservoir: max state diff {rp['state_max_abs_diff']:.1e}, max prediction diff {rp['prediction_max_abs_diff_m']:.1e} m)"
         )
     print(f"{'constant velocity':28s} {'-':>8s} {'-':>10s} {out['cv']['ade_m']:8.1f}")
-    se, sc = out["streaming_esn"], out["streaming_cv"]
-    print(f"\nstreaming, {se['n_ues']} UEs, one step + {horizon}-step prediction for all (median of 5):")
+    st = out["streaming"]
+    load = " ".join(f"{v:.2f}" for v in st["load_avg"][:3])
     print(
-        f"  ESN N_x={se['n_reservoir']}: update {se['update_s'] * 1e3:.0f} ms + predict {se['predict_s'] * 1e3:.0f} ms = "
-        f"{se['total_s'] * 1e3:.0f} ms (target < 1000 ms: {'met' if se['total_s'] < 1.0 else 'MISSED'})"
+        f"\nstreaming, {st['n_ues']} UEs, one step + {horizon}-step forecast for all (median of "
+        f"{st['esn']['repeats']} steps; load average {load}); ADE: the test windows streamed fix by fix"
     )
-    print(
-        f"  constant velocity:  update {sc['update_s'] * 1e3:.0f} ms + predict {sc['predict_s'] * 1e3:.0f} ms = {sc['total_s'] * 1e3:.0f} ms"
-    )
+    print(f"  {'':44s} {'update ms':>9s} {'predict ms':>10s} {'total ms':>8s} {'ADE m':>7s}")
+
+    def row(name: str, r: dict[str, Any], note: str = "") -> None:
+        ade = f"{r['ade_m']:7.1f}" if "ade_m" in r else f"{'-':>7s}"
+        print(
+            f"  {name:44s} {r['update_s'] * 1e3:9.0f} {r['predict_s'] * 1e3:10.0f} {r['total_s'] * 1e3:8.0f} {ade}{note}"
+        )
+
+    e = st["esn"]
+    verdict = "met" if e["total_s"] < st["target_s"] else "MISSED"
+    row(f"gcs ESN N_x={st['n_reservoir']} (columns)", e, f"   (target < {st['target_s'] * 1e3:.0f} ms: {verdict})")
+    f32 = st["esn_f32"]
+    row("gcs ESN, float32 readout", f32, f"   (max forecast diff {f32['max_abs_diff_m']:.1e} m)")
+    ref = st["esn_rows"]
+    row("gcs ESN, row by row (the reference)", ref, f"   (max forecast diff {ref['max_abs_diff_m']:.1e} m)")
+    rp = st["reservoirpy"]
+    if "missing" in rp:
+        print(f"  {'reservoirpy':44s} {'-':>9s} {'-':>10s} {'-':>8s} {'-':>7s}   ({rp['missing']})")
+    else:
+        row(
+            f"reservoirpy {rp['version']} (one node step per UE)",
+            rp,
+            f"   (float64 reservoir: max forecast diff {rp['max_abs_diff_m']:.1e} m)",
+        )
+    row("constant velocity (300-fix ring buffer)", st["cv"])
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -233,6 +381,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--test-windows", type=int, default=500)
     p.add_argument("--ues", type=int, default=10000, help="UEs in the streaming benchmark")
     p.add_argument("--stream-reservoir", type=int, default=500, help="N_x in the streaming benchmark")
+    p.add_argument("--stream-repeats", type=int, default=9, help="timed streaming steps (the median is shown)")
     p.add_argument("--workers", type=int, default=1, help="reservoirpy joblib workers")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")

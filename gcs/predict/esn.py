@@ -582,6 +582,12 @@ class ReservoirColumns:
         self._keep = (1.0 - model._leak)[:, None]  # the run dtype, as in ``step``
         self._leak = model._leak[:, None]
         self._f64 = np.zeros((0, 0))  # the readout's float64 copy of ``z``, kept between calls
+        #: ``float64`` (default): the readout of ``predict_from_state``, to about 1e-12 m; ``float32``: a float32
+        #: GEMM on the float32 state, half the cost, forecasts within about 1e-3 m (``gcs bench predict`` measures
+        #: both and their ADE)
+        self.readout_dtype = "float64"
+        self._W32: NDArray[Any] = np.zeros((0, 0, 0), dtype=np.float32)
+        self._W32_of: NDArray[Any] | None = None  # the W_out_ that _W32 was cast from
         #: threads the reservoir step is split over (the results do not depend on it)
         self.threads = _cpus()
         self._parts_of: tuple[Any, int] | None = None  # the matrix and thread count the parts were cut for
@@ -664,22 +670,29 @@ class ReservoirColumns:
             return rel if origin_m is None else rel + origin_m[:, None, :]
         z = self.z if rows is None else self.z[:, rows]
         u = self.u if rows is None else self.u[:, rows]
-        if self._f64.shape != z.shape:
-            self._f64 = np.empty(z.shape)
-        f = self._f64
-        np.copyto(f[:-1], z[:-1])  # x in float64 (u is overwritten below at full precision)
-        f[m.n_reservoir : m.n_reservoir + N_INPUTS] = u
-        f[-1] = 1.0
         H = m.horizon_steps_
-        if m.W_out_.shape[0] == 1:
-            r = f.T @ m.W_out_[0]  # (n, 2 H): the whole horizon in one product
+        if self.readout_dtype == "float32" and z.dtype == np.float32:
+            f: NDArray[Any] = z  # the buffer as it is: x and u in float32
+            if self._W32_of is not m.W_out_:
+                self._W32, self._W32_of = m.W_out_.astype(np.float32), m.W_out_
+            W_out: NDArray[Any] = self._W32
+        else:
+            if self._f64.shape != z.shape:
+                self._f64 = np.empty(z.shape)
+            f = self._f64
+            np.copyto(f[:-1], z[:-1])  # x in float64 (u is overwritten below at full precision)
+            f[m.n_reservoir : m.n_reservoir + N_INPUTS] = u
+            f[-1] = 1.0
+            W_out = m.W_out_
+        if W_out.shape[0] == 1:
+            r = np.asarray(f.T @ W_out[0], dtype=float)  # (n, 2 H): the whole horizon in one product
         else:
             bins = m._bins(u[2])
-            r = np.empty((z.shape[1], m.W_out_.shape[2]))
-            for b in range(m.W_out_.shape[0]):
+            r = np.empty((z.shape[1], W_out.shape[2]))
+            for b in range(W_out.shape[0]):
                 sel = np.flatnonzero(bins == b)
                 if sel.size:
-                    r[sel] = f[:, sel].T @ m.W_out_[b]
+                    r[sel] = f[:, sel].T @ W_out[b]
         h, _, scale = frame(kin)
         outside = m._outside(u.T) if m.gate else np.zeros(z.shape[1], dtype=bool)
         # from_body(body) = S (b_x h + b_y h_perp) is the complex product (b_x + i b_y) * S (h_x + i h_y): the

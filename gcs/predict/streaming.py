@@ -35,7 +35,9 @@ class StreamingPredictor:
     [[30.0, 0.0], [40.0, 0.0]]
     """
 
-    def __init__(self, model: Predictor, history_steps: int | None = None) -> None:
+    def __init__(self, model: Predictor, history_steps: int | None = None, use_columns: bool = True) -> None:
+        """``use_columns=False`` keeps an ESN's state as rows advanced by its ``step`` / ``predict_from_state``
+        (slower; the reference the column layout is checked against)."""
         self.model = model
         #: the model advances its own per-UE state (the ESN); otherwise a ring buffer of positions is re-predicted
         self.stateful: StatefulPredictor | None = model if isinstance(model, StatefulPredictor) else None
@@ -47,7 +49,7 @@ class StreamingPredictor:
         self._count = np.zeros(0, dtype=np.int64)
         self._buf = np.zeros((0, self.history_steps, 2))
         #: the model's own column layout of the per-UE state (the ESN), used instead of ``_x`` / ``_u``
-        self.columns = model.stream_columns() if isinstance(model, ColumnStreamable) else None
+        self.columns = model.stream_columns() if use_columns and isinstance(model, ColumnStreamable) else None
         if self.stateful is not None:
             x, self._kin, self._u = self.stateful.init_state(0)
             self._x = np.zeros((0, 0 if self.columns is not None else x.shape[1]))
