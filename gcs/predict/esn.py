@@ -556,6 +556,21 @@ def _map(fn: Callable[[_T], _R], items: list[_T]) -> list[_R]:
     return list(_POOL[1].map(fn, items))
 
 
+def _leak_into(x: NDArray[Any], pre: NDArray[Any], keep: NDArray[Any], a: NDArray[Any]) -> None:
+    """``x <- keep x + a tanh(pre)`` (``keep = 1 - a``, per unit, from the first row on), a few units at a time so
+    the float64 sum stays in cache: the rounding of :meth:`EchoStateNetwork.step` (exact float64 product,
+    float64 sum, one rounding to the run dtype), so the states are bit-identical to it."""
+    acc = np.empty((_LEAK_BLOCK, x.shape[1]))
+    for i in range(0, x.shape[0], _LEAK_BLOCK):
+        j = min(i + _LEAK_BLOCK, x.shape[0])
+        p, s = pre[i:j], acc[: j - i]
+        np.tanh(p, out=p)
+        p *= a[i:j]
+        np.multiply(x[i:j], keep[i:j], out=s, dtype=np.float64)
+        s += p
+        x[i:j] = s
+
+
 class ReservoirColumns:
     """The streaming state of many UEs for one ESN, each UE one *column* of a single ``[x; u; 1]`` buffer.
 
@@ -579,8 +594,6 @@ class ReservoirColumns:
         self.z = np.zeros((n + N_INPUTS + 1, 0), dtype=model.dtype)
         #: the last inputs in float64: the readout uses them at full precision, like ``features``
         self.u = np.zeros((N_INPUTS, 0))
-        self._keep = (1.0 - model._leak)[:, None]  # the run dtype, as in ``step``
-        self._leak = model._leak[:, None]
         self._f64 = np.zeros((0, 0))  # the readout's float64 copy of ``z``, kept between calls
         #: ``float64`` (default): the readout of ``predict_from_state``, to about 1e-12 m; ``float32``: a float32
         #: GEMM on the float32 state, half the cost, forecasts within about 1e-3 m (``gcs bench predict`` measures
@@ -622,26 +635,17 @@ class ReservoirColumns:
         # both phases split the reservoir's units across threads (numpy and scipy's sparse product release the
         # GIL); the leak overwrites x only after every part's product has read it
         pres = _map(lambda part: part[2] @ z, parts)  # (units, UEs) each, C order: CSR x C-ordered dense
-        _map(lambda job: self._leak_into(z[job[0][0] : job[0][1]], job[1], job[0][0]), list(zip(parts, pres)))
+        a = m._leak[:, None]
+        keep = 1.0 - a  # the run dtype, as in ``step``
+        _map(
+            lambda job: _leak_into(z[job[0][0] : job[0][1]], job[1], keep[job[0][0] :], a[job[0][0] :]),
+            [*zip(parts, pres)],
+        )
         if rows is None:
             self.u[:] = u.T
         else:
             self.z[:, rows] = z
             self.u[:, rows] = u.T
-
-    def _leak_into(self, x: NDArray[Any], pre: NDArray[Any], unit0: int) -> None:
-        """``x <- (1 - a) x + a tanh(pre)`` for the units from ``unit0``, a few units at a time so the float64 sum
-        stays in cache: the rounding of ``step`` (exact float64 product, float64 sum, one rounding to the run
-        dtype), so the states are bit-identical to it."""
-        acc = np.empty((_LEAK_BLOCK, x.shape[1]))
-        for i in range(0, x.shape[0], _LEAK_BLOCK):
-            j = min(i + _LEAK_BLOCK, x.shape[0])
-            p, s = pre[i:j], acc[: j - i]
-            np.tanh(p, out=p)
-            p *= self._leak[unit0 + i : unit0 + j]
-            np.multiply(x[i:j], self._keep[unit0 + i : unit0 + j], out=s, dtype=np.float64)
-            s += p
-            x[i:j] = s
 
     def _parts(self) -> list[tuple[int, int, Any]]:
         """``(first unit, end unit, rows of [W | W_in | b])`` per thread, cut at multiples of the leak block."""
