@@ -596,7 +596,7 @@ class ReservoirColumns:
         self.u = np.zeros((N_INPUTS, 0))
         self._f64 = np.zeros((0, 0))  # the readout's float64 copy of ``z``, kept between calls
         #: ``float64`` (default): the readout of ``predict_from_state``, to about 1e-12 m; ``float32``: a float32
-        #: GEMM on the float32 state, half the cost, forecasts within about 1e-3 m (``gcs bench predict`` measures
+        #: GEMM on the float32 state, half the cost, forecasts within about 2e-3 m (``gcs bench predict`` measures
         #: both and their ADE)
         self.readout_dtype = "float64"
         self._W32: NDArray[Any] = np.zeros((0, 0, 0), dtype=np.float32)
