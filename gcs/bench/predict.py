@@ -201,6 +201,8 @@ def cmd_bench_predict(args: argparse.Namespace) -> int:
     from gcs.predict.esn import EchoStateNetwork
     from gcs.predict.metrics import ade_m
 
+    if args.stream_repeats < 1:
+        raise InputError(f"--stream-repeats: need at least 1, got {args.stream_repeats}")
     Xtr, Ytr, Xte, Yte = _bench_windows(args)
     out: dict[str, Any] = {
         "data": args.data,
@@ -241,7 +243,7 @@ def _streaming_rows(
     warm = 5
     fixes = _fixes(args.ues, warm + args.stream_repeats, args.seed)
     load0 = os.getloadavg()
-    at = warm + 2  # the forecasts compared: after the third timed fix (the slower sides time three)
+    at = warm + min(2, args.stream_repeats - 1)  # the forecasts compared: after the third timed fix at most
     rows: dict[str, Any] = {"esn": _streaming(sm, fixes, warm, keep=at)}
     ours = rows["esn"].pop("pred")
     rows["esn"]["ade_m"] = _streamed_ade(sm, Xte, Yte)
