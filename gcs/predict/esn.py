@@ -45,9 +45,12 @@ True
 
 from __future__ import annotations
 
+import itertools
+import os
 import sys
-from collections.abc import Mapping
-from typing import Any, Self
+from collections.abc import Callable, Mapping
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, Self, TypeVar
 
 import numpy as np
 import scipy.linalg
@@ -231,6 +234,11 @@ class EchoStateNetwork:
         z = np.hstack([x, u, np.ones((x.shape[0], 1))]).astype(self.dtype).T
         pre = np.tanh(self._W_aug @ z).T
         return ((1.0 - self._leak) * x + self._leak * pre).astype(self.dtype), u
+
+    def stream_columns(self) -> ReservoirColumns | None:
+        """A :class:`ReservoirColumns` for streaming many UEs through this model (None when ``step`` is not the
+        reservoir's own, as in a subclass with another state)."""
+        return ReservoirColumns(self) if type(self).step is EchoStateNetwork.step else None
 
     def run(self, X: NDArray[np.float64], keep_every: int = 0, keep_from: int = 0) -> Any:
         """States after consuming each window's sequence (n, T+1, 2) from a fresh start: ``(x, kin, u)``.
@@ -524,6 +532,185 @@ class EchoStateNetwork:
 
     def ensure_horizon(self, steps: int) -> None:
         """A trained ESN keeps its horizon: callers that need more read :meth:`output_steps` and hold the last point."""
+
+
+_LEAK_BLOCK = 8  # reservoir units per pass of the streaming leak (8 x 10 000 float64 sums: 640 kB, in cache)
+_POOL: tuple[int, ThreadPoolExecutor] | None = None  # (the pid that made it, the pool): a forked child makes its own
+
+_T = TypeVar("_T")
+_R = TypeVar("_R")
+
+
+def _cpus() -> int:
+    """The CPUs this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def _map(fn: Callable[[_T], _R], items: list[_T]) -> list[_R]:
+    """``[fn(item) ...]``, on the module's thread pool when there is more than one item."""
+    global _POOL
+    if len(items) <= 1:
+        return [fn(i) for i in items]
+    if _POOL is None or _POOL[0] != os.getpid():
+        _POOL = (os.getpid(), ThreadPoolExecutor(max_workers=_cpus(), thread_name_prefix="esn-stream"))
+    return list(_POOL[1].map(fn, items))
+
+
+def _leak_into(x: NDArray[Any], pre: NDArray[Any], keep: NDArray[Any], a: NDArray[Any]) -> None:
+    """``x <- keep x + a tanh(pre)`` (``keep = 1 - a``, per unit, from the first row on), a few units at a time so
+    the float64 sum stays in cache: the rounding of :meth:`EchoStateNetwork.step` (exact float64 product,
+    float64 sum, one rounding to the run dtype), so the states are bit-identical to it."""
+    acc = np.empty((_LEAK_BLOCK, x.shape[1]))
+    for i in range(0, x.shape[0], _LEAK_BLOCK):
+        j = min(i + _LEAK_BLOCK, x.shape[0])
+        p, s = pre[i:j], acc[: j - i]
+        np.tanh(p, out=p)
+        p *= a[i:j]
+        np.multiply(x[i:j], keep[i:j], out=s, dtype=np.float64)
+        s += p
+        x[i:j] = s
+
+
+class ReservoirColumns:
+    """The streaming state of many UEs for one ESN, each UE one *column* of a single ``[x; u; 1]`` buffer.
+
+    The same maths as :meth:`EchoStateNetwork.step` followed by
+    :meth:`EchoStateNetwork.predict_from_state`, laid out for 10 000 UEs a step. Why columns: the
+    reservoir's sparse product ``[W | W_in | b] @ [x; u; 1]`` runs fastest as CSR times a C-ordered
+    dense matrix (vectorised along the UEs), and the readout is one GEMM over the same buffer, so a step
+    and a forecast cost the two products, the ``tanh`` and the final rotation, with no ``hstack``,
+    transpose or dtype copy of the (UEs x N_x) state. The leak is applied in place with the same rounding as
+    :meth:`EchoStateNetwork.step`, so the reservoir states are bit-identical to it; the
+    float64 readout differs from it only by the summation order of the GEMM (about 1e-12 m).
+
+    Columns follow the caller's row numbers: ``rows=None`` means all columns in order (no gather or
+    scatter); otherwise the listed columns are gathered, advanced and written back.
+    """
+
+    def __init__(self, model: EchoStateNetwork) -> None:
+        self.model = model
+        n = model.n_reservoir
+        #: rows ``[0, N_x)`` the reservoir state (run dtype), then the last input ``u`` (run dtype), then ones
+        self.z = np.zeros((n + N_INPUTS + 1, 0), dtype=model.dtype)
+        #: the last inputs in float64: the readout uses them at full precision, like ``features``
+        self.u = np.zeros((N_INPUTS, 0))
+        self._f64 = np.zeros((0, 0))  # the readout's float64 copy of ``z``, kept between calls
+        #: ``float64`` (default): the readout of ``predict_from_state``, to about 1e-12 m; ``float32``: a float32
+        #: GEMM on the float32 state, half the cost, forecasts within about 2e-3 m (``gcs bench predict`` measures
+        #: both and their ADE)
+        self.readout_dtype = "float64"
+        self._W32: NDArray[Any] = np.zeros((0, 0, 0), dtype=np.float32)
+        self._W32_of: NDArray[Any] | None = None  # the W_out_ that _W32 was cast from
+        #: threads the reservoir step is split over (the results do not depend on it)
+        self.threads = _cpus()
+        self._parts_of: tuple[Any, int] | None = None  # the matrix and thread count the parts were cut for
+        self._part_list: list[tuple[int, int, Any]] = []
+
+    def __len__(self) -> int:
+        return int(self.z.shape[1])
+
+    def add(self, k: int) -> None:
+        """Append ``k`` fresh UEs (zero reservoir, zero last input)."""
+        z = np.zeros((self.z.shape[0], k), dtype=self.z.dtype)
+        z[-1] = 1.0
+        self.z = np.concatenate([self.z, z], axis=1)
+        self.u = np.concatenate([self.u, np.zeros((N_INPUTS, k))], axis=1)
+
+    def keep(self, idx: NDArray[np.int64]) -> None:
+        """Keep only columns ``idx`` (in that order)."""
+        self.z, self.u = np.ascontiguousarray(self.z[:, idx]), np.ascontiguousarray(self.u[:, idx])
+
+    def states(self, rows: NDArray[np.int64] | None = None) -> tuple[NDArray[Any], NDArray[np.float64]]:
+        """``(x, u)`` of the listed UEs as rows, ``(n, N_x)`` and ``(n, 4)``, the layout of ``step``."""
+        z, u = (self.z, self.u) if rows is None else (self.z[:, rows], self.u[:, rows])
+        return np.ascontiguousarray(z[: self.model.n_reservoir].T), np.ascontiguousarray(u.T)
+
+    def step(self, rows: NDArray[np.int64] | None, kin: KinState, d_m: NDArray[np.float64]) -> None:
+        """Advance the listed UEs by one displacement each (``kin``: their encoder state, advanced in place)."""
+        m, n = self.model, self.model.n_reservoir
+        u = encode(kin, d_m, m.step_s, m.ema_beta)
+        z = self.z if rows is None else self.z[:, rows]
+        z[n : n + N_INPUTS] = u.T
+        parts = self._parts()
+        # both phases split the reservoir's units across threads (numpy and scipy's sparse product release the
+        # GIL); the leak overwrites x only after every part's product has read it
+        pres = _map(lambda part: part[2] @ z, parts)  # (units, UEs) each, C order: CSR x C-ordered dense
+        a = m._leak[:, None]
+        keep = 1.0 - a  # the run dtype, as in ``step``
+        _map(
+            lambda job: _leak_into(z[job[0][0] : job[0][1]], job[1], keep[job[0][0] :], a[job[0][0] :]),
+            [*zip(parts, pres)],
+        )
+        if rows is None:
+            self.u[:] = u.T
+        else:
+            self.z[:, rows] = z
+            self.u[:, rows] = u.T
+
+    def _parts(self) -> list[tuple[int, int, Any]]:
+        """``(first unit, end unit, rows of [W | W_in | b])`` per thread, cut at multiples of the leak block."""
+        A = self.model._W_aug
+        if self._parts_of is None or self._parts_of[0] is not A or self._parts_of[1] != self.threads:
+            n = A.shape[0]
+            k = max(1, min(self.threads, -(-n // _LEAK_BLOCK)))
+            cuts = [min(n, round(n * i / k / _LEAK_BLOCK) * _LEAK_BLOCK) for i in range(k)] + [n]
+            self._part_list = [(a, b, A[a:b]) for a, b in itertools.pairwise(cuts) if b > a]
+            self._parts_of = (A, self.threads)
+        return self._part_list
+
+    def predict(
+        self, rows: NDArray[np.int64] | None, kin: KinState, origin_m: NDArray[np.float64] | None = None
+    ) -> NDArray[np.float64]:
+        """:meth:`EchoStateNetwork.predict_from_state` for the listed UEs (``kin`` theirs), plus ``origin_m`` (n, 2).
+
+        Direct mode: one float64 GEMM for the whole horizon, then the gate and the rotation out of the body
+        frame as one complex product in place, and the constant-velocity base added in the world frame
+        (``k v``, equal to ``from_body(cv_body)`` up to rounding, so the body-frame base never exists).
+        """
+        m = self.model
+        if m.mode != "direct":
+            x, u = self.states(rows)
+            rel = m.predict_from_state(x.astype(float), kin, u)  # float64 x: the rounding of the row layout
+            return rel if origin_m is None else rel + origin_m[:, None, :]
+        z = self.z if rows is None else self.z[:, rows]
+        u = self.u if rows is None else self.u[:, rows]
+        H = m.horizon_steps_
+        if self.readout_dtype == "float32" and z.dtype == np.float32:
+            f: NDArray[Any] = z  # the buffer as it is: x and u in float32
+            if self._W32_of is not m.W_out_:
+                self._W32, self._W32_of = m.W_out_.astype(np.float32), m.W_out_
+            W_out: NDArray[Any] = self._W32
+        else:
+            if self._f64.shape != z.shape:
+                self._f64 = np.empty(z.shape)
+            f = self._f64
+            np.copyto(f[:-1], z[:-1])  # x in float64 (u is overwritten below at full precision)
+            f[m.n_reservoir : m.n_reservoir + N_INPUTS] = u
+            f[-1] = 1.0
+            W_out = m.W_out_
+        if W_out.shape[0] == 1:
+            r = np.asarray(f.T @ W_out[0], dtype=float)  # (n, 2 H): the whole horizon in one product
+        else:
+            bins = m._bins(u[2])
+            r = np.empty((z.shape[1], W_out.shape[2]))
+            for b in range(W_out.shape[0]):
+                sel = np.flatnonzero(bins == b)
+                if sel.size:
+                    r[sel] = f[:, sel].T @ W_out[b]
+        h, _, scale = frame(kin)
+        outside = m._outside(u.T) if m.gate else np.zeros(z.shape[1], dtype=bool)
+        # from_body(body) = S (b_x h + b_y h_perp) is the complex product (b_x + i b_y) * S (h_x + i h_y): the
+        # readout's interleaved (x, y) pairs are viewed as complex numbers, rotated, scaled and gated in place
+        rot = np.where(outside, 0.0, scale) * (h[:, 0] + 1j * h[:, 1])
+        c = np.ones(z.shape[1]) if m.residual else outside.astype(float)  # how much constant velocity
+        out = r.view(np.complex128)  # (n, H) of x + i y
+        out *= rot[:, None]
+        base = np.multiply.outer(c * (kin.v[:, 0] + 1j * kin.v[:, 1]), np.arange(1.0, H + 1.0))  # k v
+        if origin_m is not None:
+            base += (origin_m[:, 0] + 1j * origin_m[:, 1])[:, None]
+        out += base
+        pos: NDArray[np.float64] = r.reshape(-1, H, 2)
+        return pos
 
 
 def _from_spec(arg: str, horizon_steps: int) -> EchoStateNetwork:
