@@ -79,6 +79,8 @@ DEFAULTS: dict[str, tuple[float | int, bool, str]] = {
     "SIM_LINK_LOSS_S": (0.0, False, "fault: writing X > 0 silences the link (both ways) for X wall-clock seconds"),
     "SIM_CMD_REJECT": (0, True, "fault: 0 off, -1 deny every command, N deny MAV_CMD N (COMMAND_ACK DENIED)"),
     "SIM_GPS_LOSS": (0, True, "fault: 1 = GPS lost (no fix, unhealthy, not armable; lands if airborne)"),
+    # PX4's own (sensor_gps_sim): satellites the simulated GPS uses; 0 -> no fix, as PX4 SIH reports it
+    "SIM_GPS_USED": (10, True, "simulated GPS number of satellites used (0: no fix, as SIM_GPS_LOSS)"),
     "SIM_NO_ARM": (0, True, "fault: 1 = never armable (pre-arm check fails, arming denied)"),
 }
 

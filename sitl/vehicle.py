@@ -186,7 +186,7 @@ class SimVehicle:
         self.fence = VehicleFence()
         self.mav = mav or mavlink.MAVLink(None, srcSystem=cfg.system_id, srcComponent=cfg.component_id)
         self._send = send or (lambda m: None)
-        self.mission = MissionServer(self.fence, self.send, self.mav)
+        self.mission = MissionServer(self.fence, self.send, self.mav, on_fence_changed=self._fence_changed)
         self._init_flight_state()
         self._init_link_state()
         self._apply_start_faults()
@@ -297,7 +297,7 @@ class SimVehicle:
 
     @property
     def gps_ok(self) -> bool:
-        return not int(self.params["SIM_GPS_LOSS"])
+        return not int(self.params["SIM_GPS_LOSS"]) and int(self.params["SIM_GPS_USED"]) > 0
 
     @property
     def link_up(self) -> bool:
@@ -409,7 +409,7 @@ class SimVehicle:
             120,
             int(k.ground_speed_m_s * 100),
             int(math.degrees(k.yaw_rad) % 360 * 100),
-            12,
+            int(self.params["SIM_GPS_USED"]),
         )
 
     def _msg_attitude(self) -> mavlink.MAVLink_message:
@@ -804,8 +804,14 @@ class SimVehicle:
             self._after_param(lambda: self._battery_step(float(value)))
         elif name.startswith("BAT1_") or name == "SIM_BAT_MIN_PCT":
             self._sync_battery_params()
-        elif name == "SIM_GPS_LOSS" and int(value) and not self.landed:
+        elif name in ("SIM_GPS_LOSS", "SIM_GPS_USED") and not self.gps_ok and not self.landed:
             self._after_param(lambda: self._failsafe("GPS lost: landing", Nav.LAND))
+
+    def _fence_changed(self) -> None:
+        """A new fence that does not contain the vehicle is stored and read back, but not enforced: PX4's
+        navigator keeps it invalid ("Geofence invalid, doesn't contain current vehicle position")."""
+        if self.fence.active and not self.fence.contains(*self.lat_lon):
+            self.fence.disable()
 
     def _battery_step(self, pct: float) -> None:
         self.battery.step_pct(pct)

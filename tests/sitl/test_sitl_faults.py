@@ -108,12 +108,15 @@ async def _airborne(link, v, alt_m: float) -> None:
         await asyncio.sleep(0.05)
 
 
-def test_gps_loss_in_flight_lands() -> None:
+@pytest.mark.parametrize("fault", [("SIM_GPS_LOSS", 1), ("SIM_GPS_USED", 0)])
+def test_gps_loss_in_flight_lands(fault: tuple[str, int]) -> None:
+    """The simulator's own fault, and PX4 SIH's way (its simulated GPS using no satellite): both land it."""
+
     async def body() -> None:
         async with flying_fleet([HOME], time_scale=5.0, params={"MIS_TAKEOFF_ALT": 5.0}) as (fleet, (link,)):
             v = fleet.vehicles[0]
             await _airborne(link, v, 4.8)
-            v.set_param("SIM_GPS_LOSS", 1)  # in-process fault API
+            v.set_param(*fault)  # in-process fault API
             await asyncio.sleep(0.3)
             assert v.nav.value == "land"
             while v.armed:
