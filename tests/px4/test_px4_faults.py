@@ -119,7 +119,8 @@ def run(px4_build: Path, observer: Observer, tmp_path_factory: pytest.TempPathFa
         reader.start()
         try:
             _script(sitl, observer, log, out)
-            out.returncode = proc.wait(120)
+            proc.send_signal(signal.SIGINT)  # nothing left to plan: Ctrl-C, as an operator would
+            out.returncode = proc.wait(60)
         finally:
             if proc.poll() is None:
                 proc.kill()
@@ -151,7 +152,7 @@ def _script(sitl: Px4Sitl, observer: Observer, log: Path, out: Run) -> None:
     observer.set_param(3, "SIM_GPS_USED", 0)
     out.marks["battery"] = time.time()
     observer.set_param(1, "SIM_BAT_MIN_PCT", 5.0)
-    observer.set_param(1, "SIM_BAT_DRAIN", 10.0)
+    observer.set_param(1, "SIM_BAT_DRAIN", 2.0)  # below low_pct within ~2 s: well before plan 2
     _wait(log, _planned(3), 60)
     # an autopilot reboot: killed, and started again on the ground once the service has seen the link go
     time.sleep(3)

@@ -55,7 +55,4 @@ def test_commands_on_the_shared_port_reach_only_their_vehicle(twelve: Px4Sitl, o
     assert res["ok"], res
     assert observer.wait(lambda: observer.get(12).mode == "AUTO.LAND", 10)
     assert observer.get(10).mode != "AUTO.LAND" and observer.get(1).mode != "AUTO.LAND"
-
-    res = ops("land", "--yes", "--only", "uav1,uav10")
-    assert res["ok"], res
-    assert observer.wait(lambda: not any(observer.get(s).armed for s in IDS), 60)
+    assert not observer.get(11).armed  # still on the ground; the instances are stopped by the fixture
