@@ -95,10 +95,6 @@ class VehicleFence:
         else:
             self._areas = [Fence((), tuple(exclusions), margin_m=0.0)]
 
-    def disable(self) -> None:
-        """Keep the items (a download returns them) but enforce nothing, as PX4 does with an invalid fence."""
-        self._areas = []
-
     @property
     def active(self) -> bool:
         return bool(self._areas)

@@ -186,7 +186,7 @@ class SimVehicle:
         self.fence = VehicleFence()
         self.mav = mav or mavlink.MAVLink(None, srcSystem=cfg.system_id, srcComponent=cfg.component_id)
         self._send = send or (lambda m: None)
-        self.mission = MissionServer(self.fence, self.send, self.mav, on_fence_changed=self._fence_changed)
+        self.mission = MissionServer(self.fence, self.send, self.mav)
         self._init_flight_state()
         self._init_link_state()
         self._apply_start_faults()
@@ -806,12 +806,6 @@ class SimVehicle:
             self._sync_battery_params()
         elif name in ("SIM_GPS_LOSS", "SIM_GPS_USED") and not self.gps_ok and not self.landed:
             self._after_param(lambda: self._failsafe("GPS lost: landing", Nav.LAND))
-
-    def _fence_changed(self) -> None:
-        """A new fence that does not contain the vehicle is stored and read back, but not enforced: PX4's
-        navigator keeps it invalid ("Geofence invalid, doesn't contain current vehicle position")."""
-        if self.fence.active and not self.fence.contains(*self.lat_lon):
-            self.fence.disable()
 
     def _battery_step(self, pct: float) -> None:
         self.battery.step_pct(pct)

@@ -133,27 +133,3 @@ def test_breach_in_flight_triggers_gf_action_return() -> None:
             assert float(distance_m(v.lat_lon[0], v.lat_lon[1], HOME[0], HOME[1])) < 1.0
 
     run(body(), 58)
-
-
-def test_a_fence_that_leaves_the_vehicle_outside_is_stored_but_not_enforced() -> None:
-    """As PX4's navigator ("Geofence invalid, doesn't contain current vehicle position"): the upload succeeds and
-    reads back, but no breach follows, since the fence is not enforced; one that contains the vehicle is."""
-
-    async def body() -> None:
-        async with flying_fleet([HOME], time_scale=4.0) as (fleet, (link,)):
-            v = fleet.vehicles[0]
-            await link.wait_healthy()
-            east_lat, east_lon = destination(HOME[0], HOME[1], 90.0, 500.0)
-            away = _square((float(east_lat), float(east_lon)), 100.0)  # a square 500 m east: home is outside
-            data = GeofenceData([Polygon([Point(la, lo) for la, lo in away], FenceType.INCLUSION)], [])
-            await link.geofence.upload_geofence(data)
-            back = await link.geofence.download_geofence()
-            assert len(back.polygons) == 1 and len(back.polygons[0].points) == 4  # stored, read back
-            assert not v.fence.active and v.fence.contains(*v.lat_lon)  # not enforced: anywhere allowed
-            around = _square(HOME, 100.0)
-            await link.geofence.upload_geofence(
-                GeofenceData([Polygon([Point(la, lo) for la, lo in around], FenceType.INCLUSION)], [])
-            )
-            assert v.fence.active
-
-    run(body(), 40)
