@@ -647,14 +647,10 @@ class UavLink:
         PX4 stores such a fence, reads it back equal, and then ignores it ("Geofence invalid, doesn't contain
         current vehicle position", navigator): the vehicle would fly with no fence at all, and no breach action.
         """
-        from ..fence import Fence
-
-        g, tel = self.fleet.geofence, self.tel
+        tel = self.tel
         if not (math.isfinite(tel.lat) and math.isfinite(tel.lon)):
             return None
-        ring = tuple((a, b) for a, b in g.inclusion)
-        raw = Fence(ring, tuple(tuple((a, b) for a, b in z) for z in g.exclusions), 0.0)
-        if bool(raw.contains(tel.lat, tel.lon)):
+        if bool(self.fleet.geofence.fence().contains(tel.lat, tel.lon)):  # the polygon itself: no margin
             return None
         return (
             f"{self.id} is at {tel.lat:.6f},{tel.lon:.6f}, outside this fence: the autopilot would keep it unenforced "
