@@ -15,6 +15,7 @@ SIM_BAT_MIN_PCT    float   the battery never falls below this percentage
 SIM_CMD_REJECT     int32   0 off, -1 every COMMAND_LONG/INT denied, N only MAV_CMD N denied
 SIM_GPS_LOSS       int32   1: no GPS fix, GPS unhealthy, not armable; airborne -> lands
 SIM_NO_ARM         int32   1: pre-arm check never passes, arming is denied
+SIM_MIS_DROP       int32   N > 0: the next N mission-protocol messages received are lost (a lossy link)
 =================  ======  ===============================================================
 """
 
@@ -31,6 +32,7 @@ FAULT_PARAMS = (
     "SIM_CMD_REJECT",
     "SIM_GPS_LOSS",
     "SIM_NO_ARM",
+    "SIM_MIS_DROP",
 )
 
 

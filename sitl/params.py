@@ -82,6 +82,7 @@ DEFAULTS: dict[str, tuple[float | int, bool, str]] = {
     # PX4's own (sensor_gps_sim): satellites the simulated GPS uses; 0 -> no fix, as PX4 SIH reports it
     "SIM_GPS_USED": (10, True, "simulated GPS number of satellites used (0: no fix, as SIM_GPS_LOSS)"),
     "SIM_NO_ARM": (0, True, "fault: 1 = never armable (pre-arm check fails, arming denied)"),
+    "SIM_MIS_DROP": (0, True, "fault: the next N mission-protocol messages received are lost (counts down to 0)"),
 }
 
 

@@ -522,7 +522,11 @@ class SimVehicle:
         elif t.startswith("PARAM_"):
             self._param_message(m)
         elif t.startswith("MISSION_"):
-            self.mission.handle(m, time.monotonic())
+            drop = int(self.params["SIM_MIS_DROP"])
+            if drop > 0:  # fault: lost on the way, as on a busy shared port
+                self.params.set("SIM_MIS_DROP", drop - 1, notify=False)
+            else:
+                self.mission.handle(m, time.monotonic())
         elif t == "PING":
             if m.target_system == 0 and m.target_component == 0:  # a request: answer it, as PX4 does
                 self.send(self.mav.ping_encode(m.time_usec, m.seq, m.get_srcSystem(), m.get_srcComponent()))

@@ -244,3 +244,21 @@ def test_armed_is_unknown_until_a_heartbeat_period_after_telemetry_started() -> 
     assert not t.armed_known()
     t.heartbeat_at = 100.0 + HEARTBEAT_PERIOD_S
     assert t.armed_known()
+
+
+# ---------------------------------------------------------------------------- fence over a lossy link
+def test_fence_upload_survives_lost_mission_packets_and_says_when_it_gives_up(tmp_path, capsys):
+    """MAVSDK gives a transfer up after a few lost packets; the service sends it again, a bounded number of times.
+
+    uav1 loses its next 12 mission messages (more than MAVSDK's own retries cover), uav2 loses every one.
+    """
+    path, fleet = write_fleet(tmp_path, loopback_fleet_dict(2))
+    with SimThread(fleet, sim_params=[{"SIM_MIS_DROP": 12}, {"SIM_MIS_DROP": 100000}]) as sim:
+        rc, out, _ = run(capsys, "ops", "fence", "--fleet", str(path), "--yes", "--json")
+        rows = {v["id"]: v for v in json.loads(out)["vehicles"]}
+        assert rc == 1
+        assert rows["uav1"]["ok"] and rows["uav1"]["result"] == "SUCCESS", rows["uav1"]
+        assert rows["uav2"]["result"] == "TIMEOUT" and "after 3 attempt(s)" in rows["uav2"]["detail"], rows["uav2"]
+        # the lost packets really were lost, all of them on uav1; uav1 stores the fleet's ring, uav2 nothing
+        assert sim.do(lambda s: int(s.vehicle(1).params["SIM_MIS_DROP"])) == 0
+        assert sim.do(lambda s: [len(v.fence.items) for v in s.vehicles]) == [len(fleet.geofence.inclusion) - 1, 0]

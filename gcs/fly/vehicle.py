@@ -52,6 +52,8 @@ HEARTBEAT_PERIOD_S = 1.2
 #: Telemetry older than this says nothing about the vehicle's health now: silence is for the link-loss rule to
 #: judge. Longer than a heartbeat period, the link clock of links MAVSDK holds itself (TCP, serial).
 FRESH_TELEMETRY_S = 1.5
+#: Fence transfers (upload, and the read-back download) tried this many times when MAVSDK itself times out.
+FENCE_TRANSFER_ATTEMPTS = 3
 
 
 @dataclass
@@ -594,10 +596,13 @@ class UavLink:
         gf = self._plugins.get("geofence")
         if gf is None:
             raise VehicleError(f"{self.id}: not connected")
-        async with self.link.transfers:  # the timeout runs from the start of this vehicle's own transfer
-            result, data, _ud = await self.link.callback_call(
-                gf.download_geofence_async, self._transfer_s() if timeout_s is None else timeout_s
-            )
+        for _ in range(FENCE_TRANSFER_ATTEMPTS):  # MAVSDK's own TIMEOUT (lost packets): ask again, as upload_fence
+            async with self.link.transfers:  # the timeout runs from the start of this vehicle's own transfer
+                result, data, _ud = await self.link.callback_call(
+                    gf.download_geofence_async, self._transfer_s() if timeout_s is None else timeout_s
+                )
+            if result.name != "TIMEOUT":
+                break
         if result.name != "SUCCESS":
             from mavsdk.plugins.geofence import GeofenceError
 
@@ -619,15 +624,28 @@ class UavLink:
         outside = self._outside_new_fence()
         if outside:
             return CommandResult(self.id, "fence", False, "VEHICLE_OUTSIDE", 0.0, detail=outside)
-        try:
-            async with self.link.transfers:
-                (result, _ud) = await self.link.callback_call(
-                    lambda cb: gf.upload_geofence_async(GeofenceData(want, []), cb), self._transfer_s()
-                )
-        except (TimeoutError, WedgedError, RuntimeError) as err:
-            return failed(self.id, "fence_upload", err, t0)
+        for _ in range(FENCE_TRANSFER_ATTEMPTS):
+            try:
+                async with self.link.transfers:
+                    (result, _ud) = await self.link.callback_call(
+                        lambda cb: gf.upload_geofence_async(GeofenceData(want, []), cb), self._transfer_s()
+                    )
+            except (TimeoutError, WedgedError, RuntimeError) as err:
+                return failed(self.id, "fence_upload", err, t0)
+            # MAVSDK gives up on a transfer after a few lost packets (its own 0.5 s x retries); on a busy
+            # shared port that happens now and then, and the upload is idempotent: send it again
+            if result.name != "TIMEOUT":
+                break
         if result.name != "SUCCESS":
-            return CommandResult(self.id, "fence_upload", False, result.name, time.monotonic() - t0)
+            tries = f" after {FENCE_TRANSFER_ATTEMPTS} attempt(s)" if result.name == "TIMEOUT" else ""
+            return CommandResult(
+                self.id,
+                "fence_upload",
+                False,
+                result.name,
+                time.monotonic() - t0,
+                detail=f"MAVSDK {result.name}{tries}",
+            )
         try:
             got = await self.download_fence()
         except Exception as err:
