@@ -147,7 +147,9 @@ class Controller:
         self._stop = asyncio.Event()
         self.stop_reason = ""
         self.summary = RunSummary()
-        self._bg: list[asyncio.Task[None]] = []
+        # arrival watches still running; a finished one leaves the set, so a service that runs for days holds
+        # only the few of the last periods, not one task per period since it started
+        self._bg: set[asyncio.Task[None]] = set()
         self._refusals: dict[str, int] = {}  # consecutive rejected repositions per vehicle
 
     @property
@@ -378,7 +380,9 @@ class Controller:
         self._log_commands(period, moves, results)
         acked = [m for m in moves if results.get(m.uav) is not None and results[m.uav].ok]
         self._count_refusals(period, moves, acked, results)
-        self._bg.append(asyncio.create_task(self.ex.watch_arrival(period, acked, lambda: self.collector.clock)))
+        watch = asyncio.create_task(self.ex.watch_arrival(period, acked, lambda: self.collector.clock))
+        self._bg.add(watch)
+        watch.add_done_callback(self._arrival_watch_done)
         self._emit(
             {
                 "period": period,
@@ -460,6 +464,12 @@ class Controller:
             await self._finish([watch, pump, *self._bg], installed)
         self.summary.reason = self.stop_reason or "done"
         return self.summary
+
+    def _arrival_watch_done(self, task: asyncio.Task[None]) -> None:
+        """A finished arrival watch leaves the set; one that failed says so in the log instead of vanishing."""
+        self._bg.discard(task)
+        if not task.cancelled() and (err := task.exception()) is not None:
+            self.log.write("safety", kind="arrival_watch_failed", detail=f"{type(err).__name__}: {err}"[:200])
 
     async def _finish(self, tasks: list[asyncio.Task[None]], signals: list[int]) -> None:
         """Stop the background tasks, send the exit action (bounded), write ``exit`` and ``end``, close everything."""
