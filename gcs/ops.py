@@ -131,7 +131,7 @@ class Session:
 
 
 async def open_session(fleet: Fleet, vehicles: list[Vehicle], connect_timeout_s: float | None = None) -> Session:
-    """Connect every chosen vehicle at once on its own MAVSDK instance (bounded by ``connect_timeout_s``)."""
+    """Connect every chosen vehicle at once, one MAVSDK instance per connection (bounded by ``connect_timeout_s``)."""
     timeout = fleet.timeouts.connect_s if connect_timeout_s is None else connect_timeout_s
     links = open_links(vehicles, fleet)
 

@@ -2,7 +2,8 @@
 
 For each fleet size the built-in SITL runs in a separate process (so the
 simulator's CPU is not counted in the controller's event loop), the controller
-connects one MAVSDK instance per vehicle, preflights, takes off and flies a few
+connects the vehicles (one MAVSDK instance per vehicle with ``--links own``, one
+for all on one port with ``--links shared``), preflights, takes off and flies a few
 periods over a synthetic crowd. Each period's tick latency is measured from the
 moment the fix that completes the period arrives to the moment the last
 COMMAND_ACK is in; the baseline beside it is the time ``plan_period`` alone

@@ -3,8 +3,8 @@
 Loop, as :meth:`Controller.run` does it:
 
 1. start the feed pump (fixes -> :class:`~gcs.feed.base.Collector`, sampled every lambda);
-2. *prepare* the fleet -- live: connect every vehicle concurrently on its own
-   MAVSDK instance, check its system id, preflight (health, home, battery above
+2. *prepare* the fleet -- live: connect every vehicle concurrently (one MAVSDK
+   instance per connection, shared by the vehicles on it), check its system id, preflight (health, home, battery above
    ``battery.min_start_pct``), upload the geofence and read it back, arm, take
    off; dry-run: nothing;
 3. *initial placement*: K-means + density-aware placement on the current fixes
