@@ -344,10 +344,11 @@ async def act(session: Session, action: str, wait_s: float = 8.0, timeout_s: flo
         raise InputError(f"unknown action {action!r}; expected one of {', '.join(fns)}")
     # Bound per vehicle: takeoff runs a preflight first; fence is upload + download (each retried on a
     # MAVSDK timeout), then the breach-action parameters.
+    fence_s = max((link.fence_budget_s() for link in session.connected()), default=cmd_s) + 2
     limit = (
         timeout_s
         if timeout_s is not None
-        else {"takeoff": wait_s + 6 * cmd_s + 5, "fence": 6 * cmd_s + 2}.get(action, cmd_s + 2)
+        else {"takeoff": wait_s + 6 * cmd_s + 5, "fence": fence_s}.get(action, cmd_s + 2)
     )
     res = await each(session.connected(), fns[action], limit, action)
     if action in ("hold", "rtl", "land", "takeoff"):

@@ -16,6 +16,7 @@ from faults.harness import SimThread, loopback_fleet_dict, write_fleet
 
 from gcs.cli import main
 from gcs.errors import InputError
+from gcs.fly.link import MAVSDK_TIMEOUT_S
 from gcs.ops import select
 
 MAV_CMD_ARM = 400
@@ -261,4 +262,9 @@ def test_fence_upload_survives_lost_mission_packets_and_says_when_it_gives_up(tm
         assert rows["uav2"]["result"] == "TIMEOUT" and "after 3 attempt(s)" in rows["uav2"]["detail"], rows["uav2"]
         # the lost packets really were lost, all of them on uav1; uav1 stores the fleet's ring, uav2 nothing
         assert sim.do(lambda s: int(s.vehicle(1).params["SIM_MIS_DROP"])) == 0
+        # uav2's three attempts each sent MISSION_COUNT and resent it after MAVSDK's own timeout, which the
+        # service sets to MAVSDK_TIMEOUT_S (libmavsdk's default 0.5 s would give up twice as fast)
+        lost = 100000 - sim.do(lambda s: int(s.vehicle(2).params["SIM_MIS_DROP"]))
+        assert lost % 3 == 0 and lost >= 6, lost
+        assert rows["uav2"]["latency_s"] >= 0.9 * (lost - 3) * MAVSDK_TIMEOUT_S, (lost, rows["uav2"])
         assert sim.do(lambda s: [len(v.fence.items) for v in s.vehicles]) == [len(fleet.geofence.inclusion) - 1, 0]

@@ -23,7 +23,8 @@ heard instead when it is not there. Nor does it take the first message: real PX4
 streams telemetry from its autopilot component before and between heartbeats, so
 MAVSDK's ``has_autopilot()`` turns true before it has read a HEARTBEAT, while
 ``autopilot_type()`` still says GENERIC. A system counts as found once its
-autopilot type is known (or has stayed generic for :data:`HEARTBEAT_GRACE_S`).
+autopilot type is known (or, when the fleet file names no autopilot, has stayed generic for
+:data:`HEARTBEAT_GRACE_S`).
 """
 
 from __future__ import annotations
@@ -48,6 +49,10 @@ HEARTBEAT_GRACE_S = 3.0
 #: needs the GIL. With Python's default 5 ms switch interval a busy event loop lets through ~200 callbacks/s
 #: and libmavsdk drops the rest ("a subscriber is not keeping up"); the interval is lowered to this.
 GIL_SWITCH_INTERVAL_S = 0.0005
+#: MAVSDK's own timeout for one request/answer of its transfers (mission items, parameters): 0.5 s by default,
+#: retried a few times. Real PX4 on a loaded 2-core machine (12 instances) answers later than that often enough
+#: that whole fence transfers failed; the C++ core's ``Mavsdk::set_timeout_s`` is set to this instead.
+MAVSDK_TIMEOUT_S = 1.0
 #: Mission-protocol transfers (fence upload / download) in flight at once on one link. Each is a
 #: request/answer chain; 250 at once on one radio or port time out together, a few at a time finish.
 TRANSFERS_PER_LINK = 8
@@ -110,6 +115,7 @@ class MavLink:
             scheme, host, port = parse_connection(self.url)
             routed = scheme == "udpin"
             mav = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+            set_mavsdk_timeout(mav, MAVSDK_TIMEOUT_S)
             try:
                 if routed:  # the port first: a port in use fails here, before MAVSDK has a connection
                     self.router = UdpRouter(mav, str(host), int(port))
@@ -152,15 +158,22 @@ class MavLink:
             else:
                 self._systems[sid] = system
 
-    async def system(self, system_id: int, timeout_s: float) -> Any:
-        """The MAVSDK ``System`` of the autopilot with ``system_id`` on this link (waits up to ``timeout_s``)."""
+    async def system(self, system_id: int, timeout_s: float, autopilot: str | None = None) -> Any:
+        """The MAVSDK ``System`` of the autopilot with ``system_id`` on this link (waits up to ``timeout_s``).
+
+        ``autopilot`` (MAVSDK's name, e.g. ``"px4"``): the one the fleet file expects; until the deadline a
+        system still typed generic is not taken for it (on a loaded machine or a lossy port the first
+        HEARTBEAT can take longer than the grace). None: any autopilot, generic after the grace.
+        """
         deadline = time.monotonic() + timeout_s
         while True:
             self._discover()
             system = self._systems.get(system_id)
-            if system is not None and self._identified(system_id, system):
+            if system is not None and self._identified(system_id, system, autopilot):
                 return system
             if time.monotonic() >= deadline:
+                if system is not None and system.has_autopilot():
+                    return system  # heard, type still generic: the caller names the mismatch
                 others = [s for s in self.heard() if s != system_id]
                 if not others:
                     raise LinkError(f"no autopilot heard on {self.url} within {timeout_s:g} s")
@@ -172,12 +185,14 @@ class MavLink:
                 )
             await asyncio.sleep(DISCOVERY_POLL_S)
 
-    def _identified(self, system_id: int, system: Any) -> bool:
+    def _identified(self, system_id: int, system: Any, autopilot: str | None = None) -> bool:
         """MAVSDK has read this system's autopilot HEARTBEAT: its type is known, not only that it exists."""
         if not system.has_autopilot():
             return False
         if system.autopilot_type().name != "GENERIC":
             return True
+        if autopilot is not None and autopilot != "generic":
+            return False  # a generic HEARTBEAT is not the PX4/ArduPilot the fleet file names: wait for it
         first = self._first_heard.setdefault(system_id, time.monotonic())
         return time.monotonic() - first >= HEARTBEAT_GRACE_S
 
@@ -275,6 +290,21 @@ class MavLink:
                 with self._lock:
                     self._stale += 1
             raise
+
+
+def set_mavsdk_timeout(mav: Any, timeout_s: float) -> bool:
+    """``Mavsdk::set_timeout_s`` on a native-binding ``Mavsdk``: libcmavsdk exports it, the 4.x Python binding
+    does not wrap it. False (the default 0.5 s stays) where the library or the binding's handle lacks it."""
+    import ctypes
+
+    lib, handle = getattr(mav, "_lib", None), getattr(mav, "_handle", None)
+    setter = getattr(lib, "mavsdk_set_timeout_s", None)
+    if setter is None or not handle:
+        return False
+    setter.argtypes = [ctypes.c_void_p, ctypes.c_double]
+    setter.restype = None
+    setter(handle, float(timeout_s))
+    return True
 
 
 def _short(url: str) -> str:

@@ -128,11 +128,10 @@ class LiveFleet:
         return failed if failed is not None else {**steps, "ok": True}
 
     async def prepare(self) -> None:
+        t = self.fleet.timeouts
+        fence_s = max((link.fence_budget_s() for link in self.links.values()), default=0.0)
         results = await each(
-            self.links.values(),
-            self._prepare_one,
-            self.fleet.timeouts.connect_s * 2 + self.fleet.timeouts.takeoff_s + 30,
-            "prepare",
+            self.links.values(), self._prepare_one, t.connect_s * 2 + fence_s + t.takeoff_s + 30, "prepare"
         )
         out = {}
         for vid, r in results.items():

@@ -42,7 +42,7 @@ from ..geo import distance_m
 from ..mavlink import MSG_ID
 from . import dialect
 from .dialect import MavCommand
-from .link import LinkError, MavLink, WedgedError
+from .link import MAVSDK_TIMEOUT_S, LinkError, MavLink, WedgedError
 
 __all__ = ["CommandResult", "Telemetry", "UavLink", "VehicleError", "WedgedError", "open_links", "failed"]
 
@@ -319,7 +319,8 @@ class UavLink:
         timeout_s = self.fleet.timeouts.connect_s if timeout_s is None else timeout_s
         try:
             await self.link.open(timeout_s)
-            system = await self.link.system(self.system_id, timeout_s)
+            expect = None if self.cfg.autopilot == "auto" else dialect.get(self.cfg.autopilot).autopilot
+            system = await self.link.system(self.system_id, timeout_s, expect)
         except LinkError as err:
             raise VehicleError(f"{self.id}: {err}") from None
         except WedgedError as err:
@@ -588,8 +589,16 @@ class UavLink:
 
     # ------------------------------------------------------------------ geofence
     def _transfer_s(self) -> float:
-        """A fence transfer is a chain of request/answer pairs (count, each item, ack): three command timeouts."""
-        return 3.0 * self.fleet.timeouts.command_s
+        """A fence transfer is a chain of request/answer pairs (count, each item, ack): three command timeouts,
+        and never less than MAVSDK's own give-up time (a first send and four resends), so that a lossy link
+        ends in MAVSDK's TIMEOUT, which :meth:`upload_fence` retries, rather than in ours."""
+        return max(3.0 * self.fleet.timeouts.command_s, 6.0 * MAVSDK_TIMEOUT_S)
+
+    def fence_budget_s(self) -> float:
+        """The longest :meth:`upload_fence` may take: the position wait, every attempt of the upload and of the
+        read-back, and a set and a get of each breach-action parameter."""
+        cmd_s = self.fleet.timeouts.command_s
+        return cmd_s + 2 * FENCE_TRANSFER_ATTEMPTS * self._transfer_s() + 4 * cmd_s
 
     async def download_fence(self, timeout_s: float | None = None) -> Any:
         """The polygons on board (MAVSDK ``GeofenceData``); raises like a plugin call (TimeoutError, WedgedError ...)."""

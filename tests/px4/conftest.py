@@ -102,8 +102,38 @@ class Px4Sitl:
                 pass
 
 
-def fresh_px4(build: Path, tmp: Path, count: int, observer: Observer, ready_s: float = 60.0) -> Px4Sitl:
-    """``count`` instances booted and holding a 3D GPS fix at home, each seen on the GCS link."""
+#: PX4 parameters that shorten the tests' flights without changing what is tested (PX4 defaults in brackets):
+#: cruise 12 m/s [5], climb 3 m/s [1.5], descend and land at 2.5 m/s [1.5, 0.7] with the slow-landing steps
+#: near the ground [10 m, 5 m], and return at the test altitude [60 m, loiter at 30 m]
+QUICK: dict[str, float] = {
+    "MPC_XY_CRUISE": 12.0,
+    "MPC_TKO_SPEED": 3.0,
+    "MPC_Z_VEL_MAX_DN": 3.0,
+    "MPC_LAND_SPEED": 2.5,
+    "MPC_LAND_ALT1": 4.0,
+    "MPC_LAND_ALT2": 2.0,
+    "RTL_RETURN_ALT": 15.0,
+    "RTL_DESCEND_ALT": 10.0,
+}
+
+
+def set_params(observer: Observer, ids: list[int], params: dict[str, float]) -> None:
+    """Each parameter set on PX4 by the observer, and its echo checked."""
+    for s in ids:
+        for name, value in params.items():
+            got = observer.set_param(s, name, value)
+            assert got is not None and abs(got - value) < 1e-4, (s, name, value, got)
+
+
+def fresh_px4(
+    build: Path,
+    tmp: Path,
+    count: int,
+    observer: Observer,
+    ready_s: float = 60.0,
+    params: dict[str, float] | None = None,
+) -> Px4Sitl:
+    """``count`` instances booted and holding a 3D GPS fix at home, each seen on the GCS link (``params`` set)."""
     sitl = Px4Sitl(build, tmp)
     ids = list(range(1, count + 1))
     observer.forget(ids)
@@ -118,6 +148,8 @@ def fresh_px4(build: Path, tmp: Path, count: int, observer: Observer, ready_s: f
         pytest.fail(f"PX4 instances not ready within {ready_s:g} s: {logs}")
     # "Ready for takeoff" follows the first fix by a few seconds (heading estimate, EKF checks)
     observer.wait(lambda: all(any("Ready for takeoff" in t for t in observer.get(s).texts) for s in ids), 20.0)
+    if params:
+        set_params(observer, ids, params)
     return sitl
 
 

@@ -31,7 +31,7 @@ from pathlib import Path
 import pytest
 from conftest import ROOT, Px4Sitl, fresh_px4
 from px4_observer import Observer
-from test_px4_fly import FAST, fly_fleet, set_params
+from test_px4_fly import FAST, fly_fleet
 
 from gcs.geo import distance_m
 
@@ -108,9 +108,8 @@ def _arrived(uavs: set[str], after: float) -> Callable[[list[dict]], bool]:
 @pytest.fixture(scope="module")
 def run(px4_build: Path, observer: Observer, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Run]:
     tmp = tmp_path_factory.mktemp("px4-faults")
-    sitl: Px4Sitl = fresh_px4(px4_build, tmp / "run", 3, observer)
+    sitl: Px4Sitl = fresh_px4(px4_build, tmp / "run", 3, observer, params=FAST)
     try:
-        set_params(observer, IDS, FAST)
         out = Run()
         fleet, log = fly_fleet(tmp, timeouts={"arrival_s": 60.0, "link_lost_s": LINK_LOST_S}), tmp / "flight.jsonl"
         cmd = [sys.executable, "-m", "gcs.cli", "fly", "--fleet", str(fleet), "--periods", "3", "--speedup", "4"]

@@ -12,7 +12,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from conftest import Px4Sitl, fleet_file, fresh_px4, gcs
+from conftest import QUICK, Px4Sitl, fleet_file, fresh_px4, gcs
 from px4_observer import Observer
 
 from gcs.geo import distance_m
@@ -30,9 +30,9 @@ SMALL_FENCE = {
         [39.9833, 116.3144],
     ]
 }
-#: PX4 parameters of the test vehicles: cruise at 12 m/s and climb at 3 m/s (defaults 5 and 1.5), a battery
-#: that lasts (SIM_BAT_DRAIN 60 s would take it to 50 % within the run)
-FAST = {"MPC_XY_CRUISE": 12.0, "MPC_TKO_SPEED": 3.0, "SIM_BAT_DRAIN": 900.0}
+#: PX4 parameters of the flying tests: the quick flight, and a battery that lasts (SIM_BAT_DRAIN 60 s would take
+#: it to 50 % within the run)
+FAST = {**QUICK, "SIM_BAT_DRAIN": 900.0}
 
 
 def fly_fleet(tmp: Path, **changes: object) -> Path:
@@ -41,20 +41,13 @@ def fly_fleet(tmp: Path, **changes: object) -> Path:
     return fleet_file(tmp, "px4-sitl-3.yaml", **{**spec, "timeouts": {"arrival_s": 60.0}, **changes})
 
 
-def set_params(observer: Observer, ids: list[int], params: dict[str, float]) -> None:
-    for s in ids:
-        for name, value in params.items():
-            assert observer.set_param(s, name, value) == pytest.approx(value)
-
-
 def records(log: Path) -> list[dict]:
     return [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
 
 
 @pytest.fixture()
 def px4(px4_build: Path, observer: Observer, tmp_path: Path) -> Iterator[Px4Sitl]:
-    sitl = fresh_px4(px4_build, tmp_path / "run", 3, observer)
-    set_params(observer, IDS, FAST)
+    sitl = fresh_px4(px4_build, tmp_path / "run", 3, observer, params=FAST)
     try:
         yield sitl
     finally:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from conftest import ROOT, Px4Sitl, fleet_file, fresh_px4, gcs
+from conftest import QUICK, ROOT, Px4Sitl, fleet_file, fresh_px4, gcs
 from px4_observer import Observer
 
 from gcs.geo import distance_m
@@ -34,7 +34,7 @@ MAV_CMD_DO_REPOSITION = 192
 @pytest.fixture(scope="module")
 def fleet(px4_build: Path, observer: Observer, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     tmp = tmp_path_factory.mktemp("px4-ops")
-    sitl: Px4Sitl = fresh_px4(px4_build, tmp / "run", 3, observer)
+    sitl: Px4Sitl = fresh_px4(px4_build, tmp / "run", 3, observer, params=QUICK)
     try:
         yield fleet_file(tmp, "px4-sitl-3.yaml", altitude_m=ALT_M)
     finally:
