@@ -38,7 +38,6 @@ import asyncio
 import hashlib
 import hmac
 import ipaddress
-import json
 import math
 import re
 import sys
@@ -47,17 +46,13 @@ from collections.abc import AsyncIterator, Callable
 from typing import Any
 
 from ..errors import InputError
-from .base import BadFix, Fix, FixFeed, parse_fix
+from .base import Fix, FixFeed
+from .jsonfix import MAX_CLOCK_SKEW_S, MAX_DATAGRAM, JsonFixReader
 from .registry import FeedKind, FeedRequest, register
 
-MAX_DATAGRAM = 8192
-MAX_CLOCK_SKEW_S = 10.0
+__all__ = ["MAX_CLOCK_SKEW_S", "MAX_DATAGRAM", "UdpFeed", "is_loopback", "load_keys", "parse_bind", "sign"]
+
 QUEUE_MAX = 100_000
-_MAX_INT_DIGITS = 64  # longer integers are read as floats (huge ones as inf): no int-parsing limit to trip on
-
-
-def _bounded_int(text: str) -> int | float:
-    return int(text) if len(text) <= _MAX_INT_DIGITS else float(text)
 
 
 def parse_bind(bind: str) -> tuple[str, int]:
@@ -158,14 +153,11 @@ class UdpFeed(FixFeed):
         allow_from: list[str] | None = None,
     ) -> None:
         super().__init__()
-        if not max_clock_skew_s > 0 or math.isnan(max_clock_skew_s):
-            raise InputError(f"feed.max_clock_skew_s: must be positive, got {max_clock_skew_s}")
+        # the one reading of JSON fixes every live feed shares (it also sets counter.forget_s from the skew)
+        self.reader = JsonFixReader(self.counter, max_bytes=max_datagram_bytes, max_clock_skew_s=max_clock_skew_s)
         self.host, self.port = parse_bind(bind)
-        self.max_datagram_bytes = int(max_datagram_bytes)
-        self.max_clock_skew_s: float | None = float(max_clock_skew_s)
-        # Forget a UE silent for twice the skew: any fix of it that can still pass the skew check is later
-        # than the one forgotten, so no fix going back in time slips through (see DropCounter.forget_s).
-        self.counter.forget_s = 2.0 * self.max_clock_skew_s
+        self.max_datagram_bytes = self.reader.max_bytes
+        self.max_clock_skew_s: float | None = self.reader.max_clock_skew_s
         self.counter.max_speed_m_s, self.counter.max_ahead_s = float(max_ue_speed_m_s), float(max_ahead_s)
         self.keys = keys or {}
         self._counters: dict[str, int] = {}  # producer -> its last accepted counter
@@ -223,8 +215,7 @@ class UdpFeed(FixFeed):
         return body
 
     def _on_datagram(self, data: bytes, addr: Any = None) -> None:
-        if len(data) > self.max_datagram_bytes:
-            self.counter.drop("oversized")
+        if self.reader.oversized(data):
             return
         if addr is not None and not self._allowed(addr):
             self.counter.drop("source_not_allowed")
@@ -234,40 +225,9 @@ class UdpFeed(FixFeed):
             if body is None:
                 return
             data = body
-        try:
-            text = data.decode("utf-8")
-        except UnicodeDecodeError:
-            self.counter.drop("not_utf8")
-            return
-        now = self._clock()
-        for line in text.splitlines():
-            line = line.strip()
-            if line:
-                self._on_line(line, now)
-
-    def _on_line(self, line: str, now: float) -> None:
-        try:
-            obj = json.loads(line, parse_int=_bounded_int)
-        except (ValueError, RecursionError):  # JSONDecodeError is a ValueError
-            self.counter.drop("bad_json")
-            return
-        if isinstance(obj, dict) and "t" not in obj:
-            obj = {**obj, "t": now}
-        if self._queue.full():
-            self.counter.drop("queue_full")
-            return
-        try:
-            fix = parse_fix(obj)
-        except BadFix as err:
-            self.counter.drop(err.reason)
-            return
-        assert self.max_clock_skew_s is not None
-        if abs(fix.t - now) > self.max_clock_skew_s:  # before admit: a poisoned t must not become the UE's last
-            self.counter.drop("clock_skew")
-            return
-        admitted = self.counter.admit(fix, received_at=now)  # counted as it arrives, even if nobody reads yet
-        if admitted is not None:
-            self._queue.put_nowait(admitted)
+        # counted as it arrives, even if nobody reads yet
+        for fix in self.reader.fixes(data, self._clock(), full=self._queue.full):
+            self._queue.put_nowait(fix)
 
     async def _raw(self) -> AsyncIterator[Fix]:
         await self.start()
