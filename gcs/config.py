@@ -325,6 +325,32 @@ class Feed(_Strict):
     # udp: a UE's fix more than this many seconds further ahead of the receive clock than its previous one was
     # is `implausible` (a fix stamped in the future would drop its next true fixes as `time_backwards`)
     max_ahead_s: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 2.0
+    # mqtt, nats: the broker is feed.path (or --feed KIND:URL): mqtt[s]://[USER@]HOST[:PORT]/TOPIC/FILTER or
+    # nats://[USER@]HOST[:PORT]/SUBJECT (tls:// for TLS); every message is JSON fixes as in one UDP datagram,
+    # and max_datagram_bytes, max_clock_skew_s, max_ahead_s and max_ues hold for it (docs/inputs.md)
+    # mqtt: the subscription's QoS. 0: a lost fix is superseded within lambda anyway; 1 or 2 make the broker
+    # resend what the link lost while connected (a fix sent twice is dropped as `duplicate_time`)
+    qos: Annotated[int, Field(strict=True, ge=0, le=2)] = 0
+    # mqtt, nats: TLS. The CA bundle the broker's certificate is checked against (default: the system's), and
+    # a client certificate with its key for brokers that ask for one. Setting any of them turns TLS on.
+    tls_ca_file: str | None = None
+    tls_cert_file: str | None = None
+    tls_key_file: str | None = None
+    # mqtt, nats: the login. The password comes from a file (its first line; keep it mode 600) or from an
+    # environment variable, never from this file: fleet files get copied, diffed and logged.
+    username: Annotated[str, Field(min_length=1, max_length=256, pattern=r"^[^\x00-\x1f:@/]+$")] | None = None
+    password_file: str | None = None
+    password_env: Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]{0,127}$")] | None = None
+    # mqtt: the client id (default gcs-<fleet name>-<random>: two clients with one id evict each other)
+    client_id: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.:-]{1,128}$")] | None = None
+    # nats: the durable JetStream consumer (default gcs-<fleet name>): a restarted service resumes where this
+    # name left off; one service per name (two would share its messages)
+    durable: Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")] | None = None
+    # nats: the stream (default: the stream whose subjects hold the URL's subject)
+    stream: Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")] | None = None
+    # mqtt, nats: the longest wait for one connect or broker request, and the cap of the reconnect backoff
+    broker_timeout_s: Annotated[float, _N, Field(strict=True, allow_inf_nan=False, ge=0.1, le=300.0)] = 10.0
+    reconnect_max_s: Annotated[float, _N, Field(strict=True, allow_inf_nan=False, ge=0.1, le=3600.0)] = 30.0
 
     @field_validator("allow_from")
     @classmethod
@@ -339,6 +365,14 @@ class Feed(_Strict):
                     f"allow_from[{i}]: {net!r} is not an IP address or network (e.g. 10.1.0.0/24)"
                 ) from None
         return v
+
+    @model_validator(mode="after")
+    def _broker_login(self) -> Feed:
+        if self.password_file is not None and self.password_env is not None:
+            raise ValueError("password_file and password_env: give one of them")
+        if self.tls_key_file is not None and self.tls_cert_file is None:
+            raise ValueError("tls_key_file: needs tls_cert_file (the client certificate it belongs to)")
+        return self
 
 
 class Timeouts(_Strict):
