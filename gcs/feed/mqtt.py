@@ -228,9 +228,9 @@ _END = object()
 def describe_error(err: BaseException) -> str:
     """An aiomqtt/paho error as a short phrase (no traceback)."""
     rc = getattr(err, "rc", None)
-    if rc is not None:
-        return f"{rc} (code {getattr(rc, 'value', rc)})"
-    return str(err) or type(err).__name__
+    text = f"{rc} (code {getattr(rc, 'value', rc)})" if rc is not None else (str(err) or type(err).__name__)
+    cause = err.__cause__
+    return f"{text}: {describe_error(cause)}" if cause is not None and cause is not err else text
 
 
 def _fatal(err: BaseException, feed: MqttFeed) -> str | None:

@@ -45,7 +45,6 @@ import math
 import re
 import threading
 import time
-from collections import deque
 from collections.abc import AsyncIterator, Callable
 from typing import TYPE_CHECKING, Any
 
@@ -138,6 +137,10 @@ class NatsFeed(FixFeed):
         self._clock = clock
         self._nc: NatsClient | None = None
         self._sub: JetStreamContext.PullSubscription | None = None
+        self._stream_name: str | None = None  # the stream bound to
+        self._checked = 0.0  # monotonic time the consumer was last known to exist
+        self.check_every_s = 5.0  # an idle feed asks this often whether its consumer still exists
+        self._in_hand: Msg | None = None  # the message whose fixes the loop is taking (acked after them)
         self._last_seq = 0  # stream sequence of the last message read: a redelivery of it or earlier is skipped
         self._stopped = False  # stop_reading: no more fetches
         self._closed = False
@@ -159,7 +162,7 @@ class NatsFeed(FixFeed):
                 warn(f"nats: {self.url.server}: {type(err).__name__}: {err}")
 
         async def on_disconnect() -> None:
-            if not self._closed:
+            if allow_reconnect and not self._closed:  # not a probe, nor our own close
                 warn(f"nats: lost {self.url.server}; reconnecting every {self.reconnect_wait_s:g} s")
 
         async def on_reconnect() -> None:
@@ -198,6 +201,9 @@ class NatsFeed(FixFeed):
         api, errors = nats.js.api, nats.js.errors
         js = client.jetstream(timeout=self.timeout_s)
         stream = await self.stream_name(js)
+        last_seq = (await js.stream_info(stream)).state.last_seq
+        if last_seq < self._last_seq:  # the stream was made anew (a server that lost its store): new numbers
+            self._last_seq = 0
         try:
             newest = await js.get_last_msg(stream, self.subject)
         except errors.NotFoundError:
@@ -244,7 +250,11 @@ class NatsFeed(FixFeed):
                 if skipped:
                     self.counter.drop("stale_backlog", skipped)
                     warn(f"nats: {skipped} message(s) older than tau before the newest one skipped unread")
+        if self._sub is not None:
+            with contextlib.suppress(Exception):
+                await self._sub.unsubscribe()
         self._sub = await js.pull_subscribe_bind(durable=self.durable, stream=stream)
+        self._stream_name, self._checked = stream, time.monotonic()
         self.connected.set()
 
     async def _ensure(self) -> bool:
@@ -280,21 +290,37 @@ class NatsFeed(FixFeed):
             return []
         return list(self.reader.fixes(data, stored_t))
 
-    async def _read(self, msg: Msg) -> list[Fix]:
+    async def _consumer_alive(self) -> bool:
+        """False if the server no longer has our consumer (deleted, or a server that lost its store)."""
+        nats = _nats()
+        self._checked = time.monotonic()
+        if self._nc is None or not self._nc.is_connected or self._stream_name is None:
+            return True  # nats-py is reconnecting: nothing to judge yet
+        try:
+            await self._nc.jetstream(timeout=self.timeout_s).consumer_info(self._stream_name, self.durable)
+        except nats.js.errors.NotFoundError:
+            warn(f"nats: consumer {self.durable} is gone from {self.url.server}: making it again")
+            return False
+        except (nats.errors.Error, OSError, TimeoutError):
+            return True
+        return True
+
+    def _read(self, msg: Msg) -> list[Fix]:
         try:
             md = msg.metadata
             seq, stored = md.sequence.stream, md.timestamp.timestamp()
         except Exception:  # not a JetStream message (cannot come from a pull consumer): not a fix
             self.counter.drop("not_jetstream")
             return []
-        fixes = self.on_message(bytes(msg.data), seq, stored)
+        return self.on_message(bytes(msg.data), seq, stored)
+
+    @staticmethod
+    async def _ack(msg: Msg) -> None:
         with contextlib.suppress(Exception):  # a lost ack means a redelivery, which on_message skips
             await msg.ack()
-        return fixes
 
     async def _raw(self) -> AsyncIterator[Fix]:
         nats = _nats()
-        ready: deque[Fix] = deque()
         if not await self._ensure():
             return
         while not (self._closed or self._stopped):
@@ -302,20 +328,28 @@ class NatsFeed(FixFeed):
             try:
                 msgs = await self._sub.fetch(self.batch, timeout=FETCH_WAIT_S)
             except nats.errors.TimeoutError:  # nothing new (or the link is down: nats-py reconnects)
+                if time.monotonic() - self._checked > self.check_every_s and not await self._consumer_alive():
+                    if not await self._ensure():  # a fetch on a deleted consumer only ever times out
+                        break
                 continue
-            except (nats.errors.Error, OSError) as err:
+            except (nats.errors.Error, OSError) as err:  # e.g. the consumer was deleted: bind it (anew) again
                 if self._closed or self._stopped:
                     break
-                if self._nc.is_closed and not await self._ensure():
+                delay = self.backoff.next()
+                warn(f"nats: fetch: {describe_error(err)}; binding the consumer again in {delay:.1f} s")
+                await asyncio.sleep(delay)
+                if not await self._ensure():
                     break
-                if not self._nc.is_closed:
-                    warn(f"nats: fetch: {describe_error(err)}")
-                    await asyncio.sleep(min(1.0, self.reconnect_wait_s))
                 continue
-            for msg in msgs:  # read and acked at once: a batch left unacked while the loop waits would be resent
-                ready.extend(await self._read(msg))
-            while ready:
-                yield ready.popleft()
+            for msg in msgs:
+                # Acked once read and its fixes taken by the loop (or at aclose, if the loop stopped while it
+                # had them): a message is never acked before the service had it, so a stop loses none. One
+                # held longer than ack_wait (the loop blocked) is resent and skipped by its sequence.
+                self._in_hand = msg
+                for fix in self._read(msg):
+                    yield fix
+                self._in_hand = None
+                await self._ack(msg)
 
     def stop_reading(self) -> None:
         """Fetch no more (a stop was asked); the batch in hand is still delivered."""
@@ -323,6 +357,9 @@ class NatsFeed(FixFeed):
 
     async def aclose(self) -> None:
         self._closed = True
+        msg, self._in_hand = self._in_hand, None
+        if msg is not None:  # the loop took its fixes and stopped before asking for more: it was had
+            await self._ack(msg)
         nc, self._nc = self._nc, None
         if nc is not None and not nc.is_closed:
             with contextlib.suppress(Exception):

@@ -32,7 +32,9 @@ def free_tcp_port() -> int:
 
 
 def _binary(name: str) -> str:
-    found = shutil.which(name) or next((p for p in (f"/usr/sbin/{name}", f"/usr/bin/{name}") if os.path.exists(p)), None)
+    found = shutil.which(name) or next(
+        (p for p in (f"/usr/sbin/{name}", f"/usr/bin/{name}") if os.path.exists(p)), None
+    )
     if found is None:
         pytest.skip(f"{name} is not installed (apt-get install {name}; .ci/run installs it)")
     return found

@@ -168,7 +168,9 @@ def test_gcs_fly_dry_run_plans_from_a_crowd_published_over_mqtt(mosquitto: Broke
     fleet = _fleet_file(tmp_path, kind="synthetic", max_ues=cap)  # the kind comes from --feed
     log = tmp_path / "flight.jsonl"
     rng = np.random.default_rng(3)
-    pos = np.column_stack([CENTER[0] + rng.uniform(-0.002, 0.002, n_ues), CENTER[1] + rng.uniform(-0.002, 0.002, n_ues)])
+    pos = np.column_stack(
+        [CENTER[0] + rng.uniform(-0.002, 0.002, n_ues), CENTER[1] + rng.uniform(-0.002, 0.002, n_ues)]
+    )
     halt = threading.Event()
 
     def crowd() -> None:
