@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import math
 import secrets
 import ssl
@@ -45,6 +46,10 @@ if TYPE_CHECKING:
     import aiomqtt
 
 SCHEMES = {"mqtt": (False, 1883), "mqtts": (True, 8883)}
+# paho logs socket errors of its own ("failed to receive on socket"); the feed reports each loss in one line
+_QUIET = logging.getLogger("gcs.feed.mqtt.client")
+_QUIET.addHandler(logging.NullHandler())
+_QUIET.propagate = False
 QUEUE_MAX = 100_000
 _LOGIN_REFUSED = {4, 5, 134, 135}  # MQTT 3.1.1 CONNACK 4/5, as paho reports them (MQTT 5 codes 0x86/0x87)
 
@@ -128,6 +133,7 @@ class MqttFeed(FixFeed):
             username=self.username,
             password=self._password,
             identifier=self.client_id,
+            logger=_QUIET,
             clean_session=True,
             timeout=self.timeout_s,
             keepalive=max(5, int(2 * self.timeout_s)),  # a silent dead link is noticed within 1.5 keepalives

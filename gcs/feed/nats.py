@@ -158,7 +158,8 @@ class NatsFeed(FixFeed):
         nats = _nats()
 
         async def on_error(err: Exception) -> None:
-            if not isinstance(err, (nats.errors.UnexpectedEOF, ConnectionError)):  # a loss is reported below
+            # a probe's errors are its outcome (one line), and a loss is reported by on_disconnect
+            if allow_reconnect and not isinstance(err, (nats.errors.UnexpectedEOF, ConnectionError)):
                 warn(f"nats: {self.url.server}: {type(err).__name__}: {err}")
 
         async def on_disconnect() -> None:

@@ -192,3 +192,27 @@ def udp_reference(data: list[bytes]) -> dict[str, int]:
     for d in data:
         feed._on_datagram(d)
     return dict(feed.counter.dropped)
+
+
+def self_signed(tmp_path: Path) -> tuple[Path, Path]:
+    """A certificate for 127.0.0.1 and its key (openssl; the test skips without it): (cert, key), world-readable."""
+    exe = _binary("openssl")
+    cert, key = tmp_path / "cert.pem", tmp_path / "key.pem"
+    subprocess.run(
+        [exe, "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "2", "-subj", "/CN=127.0.0.1"]
+        + ["-addext", "subjectAltName=IP:127.0.0.1", "-keyout", str(key), "-out", str(cert)],
+        check=True,
+        capture_output=True,
+    )
+    cert.chmod(0o644)
+    key.chmod(0o644)
+    return cert, key
+
+
+def mosquitto_tls(tmp_path: Path) -> Broker:
+    """A mosquitto whose only listener is TLS, with a self-signed certificate for 127.0.0.1."""
+    cert, key = self_signed(tmp_path)
+    b = _mosquitto(tmp_path)
+    conf = tmp_path / "mosquitto.conf"
+    conf.write_text(conf.read_text() + f"certfile {cert}\nkeyfile {key}\n")
+    return b

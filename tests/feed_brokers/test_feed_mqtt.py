@@ -210,3 +210,48 @@ def test_gcs_fly_dry_run_plans_from_a_crowd_published_over_mqtt(mosquitto: Broke
     final = [r for r in records if r["type"] == "fixes" and r.get("final")][-1]
     assert final["accepted"] > n_ues and final["dropped"].get("too_many_ues", 0) >= 1
     assert final["dropped"].get("bad_json", 0) >= 1
+
+
+def test_mqtts_verifies_the_broker_against_feed_tls_ca_file(tmp_path: Path, capsys):
+    from broker_harness import mosquitto_tls
+
+    from gcs.config import load_fleet
+    from gcs.feed import open_feed
+
+    broker = mosquitto_tls(tmp_path)
+    broker.start()
+    try:
+        url = f"mqtts://127.0.0.1:{broker.port}/site1/#"
+        # the system's CAs do not know a self-signed broker: one line, before any flight
+        plain = _fleet_file(tmp_path, kind="mqtt", path=url)
+        assert main(["fly", "--fleet", str(plain), "--dry-run", "--periods", "1"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and "does not verify" in err and "feed.tls_ca_file" in err
+
+        (tmp_path / "junk.pem").write_text("not a certificate\n")
+        junk = _fleet_file(tmp_path, kind="mqtt", path=url, tls_ca_file=str(tmp_path / "junk.pem"))
+        assert main(["fly", "--fleet", str(junk), "--dry-run", "--periods", "1"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and "feed.tls_ca_file" in err and "not a PEM CA bundle" in err
+
+        good = _fleet_file(tmp_path, kind="mqtt", path=url, tls_ca_file=str(tmp_path / "cert.pem"))
+        feed = open_feed(load_fleet(good), 10.0, source=str(good))
+        assert feed.describe()["tls"] is True
+
+        async def run() -> list[Fix]:
+            await feed.start()
+            await asyncio.wait_for(feed.connected.wait(), 10)  # type: ignore[attr-defined]
+            pub = paho.Client(paho.CallbackAPIVersion.VERSION2)
+            pub.tls_set(ca_certs=str(tmp_path / "cert.pem"))
+            pub.connect("127.0.0.1", broker.port)
+            pub.loop_start()
+            pub.publish(TOPIC, json.dumps(fix("over_tls", time.time())), qos=1).wait_for_publish(5)
+            pub.disconnect()
+            pub.loop_stop()
+            got = await _take(feed, 1)  # type: ignore[arg-type]
+            await feed.aclose()
+            return got
+
+        assert [f.ue_id for f in asyncio.run(run())] == ["over_tls"]
+    finally:
+        broker.stop()

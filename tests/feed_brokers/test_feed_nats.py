@@ -220,3 +220,31 @@ def test_nats_consumer_deleted_under_the_feed_is_made_again(nats_server: Broker,
     assert [f.ue_id for f in asyncio.run(run())] == ["before", "after"]
     err = capfd.readouterr().err
     assert "consumer gcs-test is gone" in err and "Traceback" not in err
+
+
+def test_nats_wrong_password_is_one_line(tmp_path: Path, capsys):
+    from broker_harness import _binary, free_tcp_port
+
+    port = free_tcp_port()
+    server = Broker(
+        [_binary("nats-server"), "-js", "-a", "127.0.0.1", "-p", str(port), "-sd", str(tmp_path / "js")]
+        + ["--user", "bob", "--pass", "s3cret"],
+        port,
+        tmp_path / "nats.log",
+    )
+    server.start()
+    try:
+        (tmp_path / "pw").write_text("wrong\n")
+        d = demo_fleet_dict(free_udp_ports(3), period_s=2.0, sample_interval_s=0.5, sample_window_s=2.0)
+        d["feed"] = {"kind": "nats", "path": f"nats://127.0.0.1:{port}/site1.>", "username": "bob"}
+        d["feed"]["password_file"] = str(tmp_path / "pw")
+        p = tmp_path / "fleet.yaml"
+        p.write_text(yaml.safe_dump(d))
+        assert main(["fly", "--fleet", str(p), "--dry-run", "--periods", "1"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err == (
+            f"error: feed: the NATS server 127.0.0.1:{port} refused the login of user 'bob':"
+            " check feed.username and its password"
+        )
+    finally:
+        server.stop()
