@@ -149,6 +149,7 @@ class MqttFeed(FixFeed):
     async def _run(self) -> None:
         mod = _aiomqtt()
         while not self._closed:
+            problem = "the connection ended"
             try:
                 async with self.client() as client:
                     await client.subscribe(self.topic, qos=self.qos, timeout=self.timeout_s)
@@ -318,8 +319,8 @@ def _open_mqtt(req: FeedRequest) -> MqttFeed:
 register(
     FeedKind(
         "mqtt",
-        "mqtt:mqtt[s]://[USER@]HOST[:PORT]/TOPIC",
-        "JSON fixes from an MQTT topic filter (reconnects on its own)",
+        "mqtt:URL",
+        "JSON fixes from an MQTT topic filter, URL mqtt[s]://[USER@]HOST[:PORT]/TOPIC",
         _open_mqtt,
         needs_arg=True,
     )

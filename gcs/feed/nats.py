@@ -268,6 +268,10 @@ class NatsFeed(FixFeed):
                 await self._bind(self._nc)
                 self.backoff.reset()
                 return True
+            except nats.js.errors.NotFoundError:
+                problem = (
+                    f"stream {self.stream} not found" if self.stream else f"no stream holds {self.subject!r} (yet)"
+                )
             except (nats.errors.Error, OSError, TimeoutError) as err:
                 problem = describe_error(err)
             if self._closed or self._stopped:
@@ -475,8 +479,8 @@ def _open_nats(req: FeedRequest) -> NatsFeed:
 register(
     FeedKind(
         "nats",
-        "nats:nats://[USER@]HOST[:PORT]/SUBJECT",
-        "JSON fixes from a NATS JetStream subject (durable: resumes after a restart)",
+        "nats:URL",
+        "JSON fixes from a JetStream subject (durable), URL nats|tls://[USER@]HOST[:PORT]/SUBJECT",
         _open_nats,
         needs_arg=True,
     )

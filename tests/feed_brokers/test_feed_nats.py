@@ -126,6 +126,9 @@ def test_nats_stale_backlog_is_skipped_unread_and_nothing_inside_tau_is_lost(nat
         for k in range(stale):
             await pub.publish(SUBJECT, json.dumps(fix(f"old{k % 500}", t_stale + 0.0001 * k)).encode())
         await pub.flush()
+        async with asyncio.timeout(20):  # stored, all of them (a loaded server may lag behind the sender)
+            while (await pub.jetstream().stream_info("UES")).state.messages < 1 + stale:
+                await asyncio.sleep(0.05)
         await asyncio.sleep(3.0)  # now the whole backlog is older than tau + 2 * skew before what comes next
         t_fresh = time.time()
         fresh = [json.dumps(fix(f"fresh{i}", t_fresh + 0.01 * i)).encode() for i in range(10)]
