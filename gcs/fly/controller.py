@@ -150,6 +150,7 @@ class Controller:
         # arrival watches still running; a finished one leaves the set, so a service that runs for days holds
         # only the few of the last periods, not one task per period since it started
         self._bg: set[asyncio.Task[None]] = set()
+        self._feed_error: Exception | None = None  # why the feed stopped, if it failed
         self._refusals: dict[str, int] = {}  # consecutive rejected repositions per vehicle
 
     @property
@@ -169,6 +170,8 @@ class Controller:
                 if not self.collector.add(fix):
                     self.feed.counter.refuse("too_many_ues")
                 self._progress.set()
+        except Exception as err:  # the feed itself failed (a bad address, a refused login): the run says why
+            self._feed_error = err
         finally:
             self._feed_done.set()
             self._progress.set()
@@ -451,6 +454,9 @@ class Controller:
         watch = asyncio.create_task(self._watch(), name="safety-watch")
         try:
             await self._loop()
+            if self._feed_error is not None:  # the loop ended because the feed did: its error is the reason
+                self.stop_reason = ""
+                raise self._feed_error
         except InputError as err:
             self.stop_reason = self.stop_reason or f"error: {err}"
             raise

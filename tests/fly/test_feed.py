@@ -190,3 +190,24 @@ def test_replay_counts_fixes_when_delivered_not_when_loaded():
     asyncio.run(take(4))
     c = feed.counter.as_dict()
     assert c["accepted"] == 4 and sum(c["dropped"].values()) == 2 and c["received"] == 6
+
+
+def test_a_feed_that_cannot_start_ends_gcs_fly_with_its_error(tmp_path, capsys):
+    """The port is taken: the run stops with the feed's one-line error and exit 2, not "feed ended" and 0."""
+    from pathlib import Path
+
+    from gcs.cli import main
+    from gcs.fly.log import read_log
+
+    fleet = Path(__file__).resolve().parents[2] / "fleet_configs" / "sim-3.yaml"
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:
+        busy.bind(("127.0.0.1", 0))
+        port = busy.getsockname()[1]
+        log = tmp_path / "busy.jsonl"
+        argv = ["fly", "--dry-run", "--fleet", str(fleet), "--periods", "1", "--feed", f"udp:127.0.0.1:{port}"]
+        rc = main([*argv, "--log", str(log)])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err == f"error: feed.bind: cannot listen on 127.0.0.1:{port}: Address already in use\n"
+    end = read_log(log).first("end")
+    assert end is not None and end["reason"].startswith("error: feed.bind")
