@@ -5,18 +5,18 @@ Adding a feed kind is one new module ``gcs/feed/<kind>.py`` (plus its test)::
     from .base import FixFeed
     from .registry import FeedKind, FeedRequest, register
 
-    class MqttFeed(FixFeed):
-        name = "mqtt"
+    class KafkaFeed(FixFeed):
+        name = "kafka"
         def __init__(self, url: str) -> None: ...
         async def _raw(self): ...          # yield {"ue_id", "t", "lat", "lon"} mappings
 
-    def _open(req: FeedRequest) -> MqttFeed:
-        return MqttFeed(req.require_arg("URL"))
+    def _open(req: FeedRequest) -> KafkaFeed:
+        return KafkaFeed(req.require_arg("URL"))
 
-    register(FeedKind("mqtt", "mqtt:URL", "an MQTT topic of JSON fixes", _open, needs_arg=True))
+    register(FeedKind("kafka", "kafka:URL", "a Kafka topic of JSON fixes", _open, needs_arg=True))
 
 :mod:`gcs.feed` imports every module of the package, so ``gcs fly --feed
-mqtt:...``, the fleet file's ``feed.kind: mqtt`` (with ``feed.path`` as the
+kafka:...``, the fleet file's ``feed.kind: kafka`` (with ``feed.path`` as the
 argument) and the help text pick the new kind up without another edit.
 """
 

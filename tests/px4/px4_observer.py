@@ -63,6 +63,17 @@ class Seen:
 class Observer:
     """Listens on PX4's GCS port in a thread; :meth:`wait` polls what it saw, the senders act on one system."""
 
+    def snapshot(self, ids: list[int]) -> dict[int, str]:
+        """One line per system for an assertion message: armed, altitude, mode, last modes and texts."""
+        out = {}
+        for s in ids:
+            v = self.get(s)
+            out[s] = (
+                f"armed={v.armed} rel_alt={v.rel_alt_m:.1f} mode={v.mode} modes={v.modes[-4:]} "
+                f"acks={v.acks[-4:]} texts={v.texts[-4:]}"
+            )
+        return out
+
     def __init__(self, port: int = 14550, host: str = "127.0.0.1") -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)

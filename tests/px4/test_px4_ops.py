@@ -93,7 +93,7 @@ def test_takeoff_status_rtl_hold_land(fleet: Path, observer: Observer) -> None:
     assert res["ok"] and all(v["result"] == "ACCEPTED" for v in res["vehicles"]), res
     assert observer.wait(
         lambda: all(observer.get(s).armed and observer.get(s).rel_alt_m > 0.9 * ALT_M for s in IDS), 45
-    )
+    ), observer.snapshot(IDS)
 
     status = ops("status", fleet)
     for v, s in zip(status["vehicles"], IDS):
@@ -114,7 +114,7 @@ def test_takeoff_status_rtl_hold_land(fleet: Path, observer: Observer) -> None:
     res = ops("land", fleet, "--yes")
     assert res["ok"], res
     assert observer.wait(lambda: all(observer.get(s).mode == "AUTO.LAND" for s in IDS), 10)
-    assert observer.wait(lambda: not any(observer.get(s).armed for s in IDS), 60)  # landed and disarmed
+    assert observer.wait(lambda: not any(observer.get(s).armed for s in IDS), 60), observer.snapshot(IDS)
     for s in IDS:  # on the ground: PX4 SIH's altitude estimate drifts there (1.45 m seen), never a hover height
         assert observer.get(s).rel_alt_m < 3.0
 
@@ -153,7 +153,8 @@ def breach_is_pxs_own_rtl(fleet: Path, observer: Observer) -> None:
 
 def test_sigint_during_takeoff_leaves_every_armed_vehicle_returning(fleet: Path, observer: Observer) -> None:
     """Ctrl-C while PX4 is still climbing: the exit action (rtl) is acknowledged by, and flown on, every vehicle."""
-    assert observer.wait(lambda: not any(observer.get(s).armed for s in IDS), 30)  # landed by the test before
+    landed = observer.wait(lambda: not any(observer.get(s).armed for s in IDS), 30)  # by the test before
+    assert landed, observer.snapshot(IDS)
     log = fleet.parent / "sigint.jsonl"
     proc = subprocess.Popen(
         [sys.executable, "-m", "gcs.cli", "fly", "--fleet", str(fleet), "--log", str(log)],
@@ -191,7 +192,7 @@ def test_differential_the_built_in_simulator_answers_as_px4_did(
     what it saw on PX4 above. (The breach and Ctrl-C steps are PX4-only: the simulator's are in tests/fly.)"""
     from gcs.fly.demo import free_udp_ports
 
-    assert observer.wait(lambda: not any(observer.get(s).armed for s in IDS), 60)  # PX4 home and landed
+    assert observer.wait(lambda: not any(observer.get(s).armed for s in IDS), 60), observer.snapshot(IDS)
     assert [op for op, _ in SEEN_ON_PX4] == ["fence", "preflight", "takeoff", "status", "rtl", "hold", "land"]
     spec = yaml.safe_load(fleet.read_text())
     for v, port in zip(spec["vehicles"], free_udp_ports(3)):
