@@ -553,10 +553,22 @@ class UavLink:
         self._takeoff_rel_m = float(rel_alt_m)
         return CommandResult(self.id, "set_takeoff_altitude", True, "STORED", 0.0, detail="sent with NAV_TAKEOFF")
 
+    def takeoff_base_amsl_m(self) -> float:
+        """What the takeoff height counts from: where the vehicle stands now, while on the ground and heard.
+
+        PX4 moves home to the vehicle's position when it arms, and its altitude estimate drifts on the ground
+        (PX4 SIH: 1.8 m between two landings), so the HOME_POSITION read before arming can be metres off the
+        home the climb is measured from (a takeoff to "15 m" ended at 13.2 m above the new home).
+        """
+        t = self.tel
+        if not t.in_air and math.isfinite(t.alt_amsl_m) and self.telemetry_fresh():
+            return t.alt_amsl_m
+        return self.home_amsl_m()
+
     async def takeoff(self) -> CommandResult:
         """The dialect's takeoff sequence (ArduCopter: GUIDED, then NAV_TAKEOFF) to the stored height."""
         return await self.send_sequence(
-            "takeoff", dialect.takeoff_sequence(self.stack, self._takeoff_rel_m, self.home_amsl_m())
+            "takeoff", dialect.takeoff_sequence(self.stack, self._takeoff_rel_m, self.takeoff_base_amsl_m())
         )
 
     async def action(self, action: str) -> CommandResult:
