@@ -612,18 +612,29 @@ class UavLink:
         cmd_s = self.fleet.timeouts.command_s
         return cmd_s + 2 * FENCE_TRANSFER_ATTEMPTS * self._transfer_s() + 4 * cmd_s
 
+    async def _fence_transfer(
+        self, start: Callable[[Callable[..., None]], None], timeout_s: float | None = None
+    ) -> Any:
+        """One mission-protocol transfer (``start(callback)``), within this link's transfer slots; the callback's
+        arguments, the first being MAVSDK's result.
+
+        MAVSDK gives a transfer up after a few lost packets (its own timeout x resends); on a busy shared port
+        that happens now and then, and both an upload and a download can simply be repeated: a MAVSDK TIMEOUT
+        is tried again, up to :data:`FENCE_TRANSFER_ATTEMPTS` times in all.
+        """
+        for _ in range(FENCE_TRANSFER_ATTEMPTS):
+            async with self.link.transfers:  # the timeout runs from the start of this vehicle's own transfer
+                args = await self.link.callback_call(start, self._transfer_s() if timeout_s is None else timeout_s)
+            if args[0].name != "TIMEOUT":
+                break
+        return args
+
     async def download_fence(self, timeout_s: float | None = None) -> Any:
         """The polygons on board (MAVSDK ``GeofenceData``); raises like a plugin call (TimeoutError, WedgedError ...)."""
         gf = self._plugins.get("geofence")
         if gf is None:
             raise VehicleError(f"{self.id}: not connected")
-        for _ in range(FENCE_TRANSFER_ATTEMPTS):  # MAVSDK's own TIMEOUT (lost packets): ask again, as upload_fence
-            async with self.link.transfers:  # the timeout runs from the start of this vehicle's own transfer
-                result, data, _ud = await self.link.callback_call(
-                    gf.download_geofence_async, self._transfer_s() if timeout_s is None else timeout_s
-                )
-            if result.name != "TIMEOUT":
-                break
+        result, data, _ud = await self._fence_transfer(gf.download_geofence_async, timeout_s)
         if result.name != "SUCCESS":
             from mavsdk.plugins.geofence import GeofenceError
 
@@ -645,18 +656,10 @@ class UavLink:
         outside = self._outside_new_fence()
         if outside:
             return CommandResult(self.id, "fence", False, "VEHICLE_OUTSIDE", 0.0, detail=outside)
-        for _ in range(FENCE_TRANSFER_ATTEMPTS):
-            try:
-                async with self.link.transfers:
-                    (result, _ud) = await self.link.callback_call(
-                        lambda cb: gf.upload_geofence_async(GeofenceData(want, []), cb), self._transfer_s()
-                    )
-            except (TimeoutError, WedgedError, RuntimeError) as err:
-                return failed(self.id, "fence_upload", err, t0)
-            # MAVSDK gives up on a transfer after a few lost packets (its own 0.5 s x retries); on a busy
-            # shared port that happens now and then, and the upload is idempotent: send it again
-            if result.name != "TIMEOUT":
-                break
+        try:
+            (result, _ud) = await self._fence_transfer(lambda cb: gf.upload_geofence_async(GeofenceData(want, []), cb))
+        except (TimeoutError, WedgedError, RuntimeError) as err:
+            return failed(self.id, "fence_upload", err, t0)
         if result.name != "SUCCESS":
             tries = f" after {FENCE_TRANSFER_ATTEMPTS} attempt(s)" if result.name == "TIMEOUT" else ""
             return CommandResult(
